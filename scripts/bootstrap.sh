@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# Create .venv with pinned dependencies and the three packages (editable). Idempotent: when the
+# pins and package metadata have not changed since the last successful run it returns at once.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+VENV=.venv
+STAMP=$VENV/.bootstrap-stamp
+PY=${PYTHON:-python3}
+# Never inherit the ROS wheels' bootstrap marker from another venv (shared/docs/ros2-here.md).
+unset _ROS_WHEELS_BOOTSTRAP_COMPLETE
+want=$(cat requirements.txt ros_ws/src/*/setup.py ros_ws/src/*/package.xml scripts/bootstrap.sh | sha256sum | cut -d' ' -f1)
+if [ -x "$VENV/bin/python" ] && [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$want" ]; then
+  exit 0
+fi
+echo "bootstrap: creating $VENV and installing pinned dependencies (about 2 minutes the first time)"
+[ -x "$VENV/bin/python" ] || "$PY" -m venv "$VENV"
+"$VENV/bin/python" -m pip install -q --disable-pip-version-check -r requirements.txt
+for pkg in wpmec_msgs_py wpmec_sim wpmec_scheduler; do
+  "$VENV/bin/python" -m pip install -q --disable-pip-version-check --no-deps -e "ros_ws/src/$pkg"
+done
+"$VENV/bin/python" -c "import rclpy, torch, numpy, mcap, wpmec_sim, wpmec_scheduler, wpmec_msgs_py" \
+  || { echo "bootstrap: import check failed" >&2; exit 1; }
+echo "$want" > "$STAMP"
+echo "bootstrap: ready ($VENV)"
