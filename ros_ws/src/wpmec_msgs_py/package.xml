@@ -3,7 +3,7 @@
 <package format="3">
   <name>wpmec_msgs_py</name>
   <version>0.1.0</version>
-  <description>WPMEC message contract: topic names, QoS profiles and codecs between the core's numpy state and standard common_interfaces messages.</description>
+  <description>WPMEC message contract: topic names, QoS profiles and codecs between the core numpy state and standard common_interfaces messages.</description>
   <maintainer email="dev@wpmec.invalid">wpmec developers</maintainer>
   <license>Apache-2.0</license>
 

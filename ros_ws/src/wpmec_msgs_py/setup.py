@@ -18,7 +18,7 @@ setup(
     zip_safe=True,
     maintainer='wpmec developers',
     maintainer_email='dev@wpmec.invalid',
-    description='WPMEC message contract: topic names, QoS profiles and codecs between the core's numpy state and standard common_interfaces messages.',
+    description='WPMEC message contract: topic names, QoS profiles and codecs between the core numpy state and standard common_interfaces messages.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
