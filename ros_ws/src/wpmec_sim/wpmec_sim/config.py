@@ -355,6 +355,14 @@ class WpmecConfig:
     scheduling: SchedulingConfig = field(default_factory=SchedulingConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
 
+    def _check(self, prefix: str) -> None:
+        # The mobility model crosses at most one intersection per slot.
+        reach = self.device.speed_max * self.world.slot_length
+        if reach >= self.world.street_spacing:
+            raise ConfigError(f"{prefix}device.speed_max = {self.device.speed_max!r}: speed_max * "
+                              f"slot_length = {reach:.3g} m must stay under world.street_spacing "
+                              f"= {self.world.street_spacing!r} m (one intersection per slot)")
+
     def replace(self, **overrides: Any) -> "WpmecConfig":
         """Copy with ``section__key=value`` or ``{'section.key': value}`` overrides, validated."""
         return apply_overrides(self, {k.replace("__", "."): v for k, v in overrides.items()})
