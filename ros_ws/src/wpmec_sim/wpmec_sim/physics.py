@@ -63,6 +63,8 @@ class DeviceDecision:
     alpha: np.ndarray     # (N, M) 0/1
     tau: np.ndarray       # (N,) in [0, 1]
     local: bool = True    # False: offloading only (no local computing, the OO baseline)
+    n_starved: np.ndarray | None = None    # (N,) devices the scheduler could not satisfy
+    infeasible: np.ndarray | None = None   # (N,) the schedule violates some constraint
 
 
 @dataclass

@@ -1,0 +1,91 @@
+"""Per-slot metrics and run summaries (model.md section 5, "Reported metrics").
+
+One per-slot dict per environment and slot, with the same keys whether it comes from the headless
+environment or from the simulator node; ``summarize`` turns a run's slots into the paper's
+averages: mean efficiency (Mbit/J), mean bits per slot, mean energy per slot.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .physics import SlotRecord
+
+# The per-slot numbers carried by SlotRecord that the metrics keep (all scalars per env).
+RECORD_KEYS = ("bits_local", "bits_offloaded", "bits", "energy_devices", "energy_uavs", "energy",
+               "efficiency", "harvested_devices", "harvested_uavs", "wasted_devices",
+               "wasted_uavs", "uav_violations", "uav_unpaid", "device_shortfalls", "tau",
+               "n_type1_devices", "n_type2_devices", "n_type1_uavs", "n_type2_uavs",
+               "audit_error")
+
+
+def slot_metrics(record: SlotRecord, env: int = 0, **extra) -> dict:
+    """The metrics of one slot of environment ``env`` as plain floats, plus ``extra`` keys."""
+    out = {"slot": int(record.slot)}
+    for k in RECORD_KEYS:
+        out[k] = float(getattr(record, k)[env])
+    out.update({k: (float(v) if isinstance(v, (int, float, np.number, bool, np.bool_)) else v)
+                for k, v in extra.items()})
+    return out
+
+
+def summarize(slots: list[dict]) -> dict:
+    """The run's averages; efficiency is the mean of per-slot eta (the paper's definition)."""
+    if not slots:
+        return {"slots": 0}
+    def col(k):
+        return np.array([s.get(k, 0.0) for s in slots], dtype=float)
+    eff = col("efficiency")
+    out = {
+        "slots": len(slots),
+        "efficiency_mbit_per_j": float(eff.mean() / 1e6),
+        "efficiency_std_mbit_per_j": float(eff.std() / 1e6),
+        "bits_per_slot": float(col("bits").mean()),
+        "bits_local_per_slot": float(col("bits_local").mean()),
+        "bits_offloaded_per_slot": float(col("bits_offloaded").mean()),
+        "energy_per_slot_j": float(col("energy").mean()),
+        "energy_devices_per_slot_j": float(col("energy_devices").mean()),
+        "energy_uavs_per_slot_j": float(col("energy_uavs").mean()),
+        "uav_violations": int(col("uav_violations").sum()),
+        "device_shortfalls": int(col("device_shortfalls").sum()),
+        "mean_tau": float(col("tau").mean()),
+        "max_audit_error": float(col("audit_error").max()),
+    }
+    for key in ("n_starved", "infeasible", "missed", "rounds", "theorem3_differs"):
+        if any(key in s for s in slots):
+            v = col(key)
+            out[f"{key}_total" if key != "rounds" else "mean_rounds"] = (
+                float(v.mean()) if key == "rounds" else int(v.sum()))
+    lat = [s["decision_latency_s"] for s in slots if "decision_latency_s" in s]
+    if lat:
+        out["mean_decision_latency_ms"] = float(np.mean(lat) * 1e3)
+    return {k: (v if not isinstance(v, float) or math.isfinite(v) else None)
+            for k, v in out.items()}
+
+
+def format_summary(summary: dict, title: str = "") -> str:
+    """A short human-readable block for the terminal."""
+    lines = [title] if title else []
+    lines += [
+        f"  slots                      {summary['slots']}",
+        f"  average efficiency         {summary['efficiency_mbit_per_j']:.3f} Mbit/J "
+        f"(std over slots {summary['efficiency_std_mbit_per_j']:.3f})",
+        f"  average bits per slot      {summary['bits_per_slot'] / 1e6:.2f} Mbit "
+        f"(local {summary['bits_local_per_slot'] / 1e6:.2f}, offloaded "
+        f"{summary['bits_offloaded_per_slot'] / 1e6:.2f})",
+        f"  average energy per slot    {summary['energy_per_slot_j']:.3f} J "
+        f"(devices {summary['energy_devices_per_slot_j']:.3f}, UAVs "
+        f"{summary['energy_uavs_per_slot_j']:.3f})",
+        f"  UAV energy violations      {summary['uav_violations']}",
+        f"  device phase shortfalls    {summary['device_shortfalls']}",
+    ]
+    for key, label in (("n_starved_total", "starved device-slots"),
+                       ("infeasible_total", "infeasible schedules"),
+                       ("missed_total", "deadline misses"),
+                       ("mean_rounds", "mean alternation rounds")):
+        if key in summary:
+            lines.append(f"  {label:<27}{summary[key]}")
+    if "mean_decision_latency_ms" in summary:
+        lines.append(f"  mean decision latency      {summary['mean_decision_latency_ms']:.3f} ms")
+    return "\n".join(lines)
