@@ -1,0 +1,1 @@
+"""Non-learning and learned UAV-side baselines (model.md section 8), one module each."""
