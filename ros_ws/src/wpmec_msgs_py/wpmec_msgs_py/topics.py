@@ -1,0 +1,334 @@
+"""The one place for topic names, message types and QoS profiles.
+
+Every node, the recorder and the player take names, types and QoS from ``TOPICS`` (or the
+constants below); nothing else in the project spells a topic name. ``README_TOPICS.md`` is
+generated from this registry by ``topics_markdown()``:
+
+    python -m wpmec_msgs_py.topics > ros_ws/src/wpmec_msgs_py/README_TOPICS.md
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass, replace
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+from rclpy.duration import Duration
+from rclpy.qos import (
+    DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy,
+)
+
+from .schema import (
+    DEVICE_DECISION_FIELDS, METRICS_FIELDS, METRICS_LABELS, STATE_FIELDS, UAV_DECISION_FIELDS,
+    FieldSpec,
+)
+
+__all__ = [
+    'Topic', 'TOPICS', 'topic', 'all_topics', 'message_class', 'uav_path_topic',
+    'STATE', 'DEVICE_DECISION', 'UAV_DECISION', 'METRICS', 'CLOCK', 'MARKERS', 'UAV_PATH',
+    'SIMULATOR', 'DEVICE_SCHEDULER', 'POLICY', 'RECORDER', 'RVIZ',
+    'QOS_DEPTH', 'CLOCK_DEPTH', 'qos_to_rosbag2', 'qos_from_rosbag2', 'qos_summary',
+    'RMW_DURATION_INFINITE', 'METRICS_LABELS', 'topics_markdown',
+]
+
+# Node names (the publisher / subscriber columns of the registry).
+SIMULATOR = 'simulator'
+DEVICE_SCHEDULER = 'device_scheduler'
+POLICY = 'policy'
+RECORDER = 'recorder'
+RVIZ = 'rviz2'
+
+#: keep_last depth of the data topics. Reliable keep_last loses a sample only when a reader
+#: falls more than ``depth`` samples behind (its history overwrites the oldest), so a burst of
+#: up to this many messages arrives whole however slow the reader. Measured on a 2-core machine
+#: (Fast DDS, subscriber in another process): at depth 100 a 1 kHz burst of 1000 10k-row clouds
+#: lost 12 % and an unpaced burst of 1000 small decisions 83 %; at depth 1000 none. Readers that
+#: keep up cost no memory for it (samples are allocated as they queue).
+#: tests/unit/test_msgs_topics.py checks an unpaced 1000-message burst.
+QOS_DEPTH = 1000
+CLOCK_DEPTH = 10
+
+
+def _reliable(depth: int) -> QoSProfile:
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE,
+                      liveliness=LivelinessPolicy.AUTOMATIC)
+
+
+@lru_cache(maxsize=None)
+def message_class(type_name: str) -> type:
+    """The Python class of 'pkg/msg/Type', imported on first use."""
+    try:
+        pkg, kind, name = type_name.split('/')
+    except ValueError:
+        raise ValueError(f'type name must look like pkg/msg/Type, got {type_name!r}') from None
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One topic of the contract. ``qos`` is shared: copy it (``QoSProfile(**...)``) before
+    changing it. ``fields`` is the table schema for PointCloud2 topics; ``layout`` describes the
+    other types' content."""
+
+    name: str
+    type_name: str
+    qos: QoSProfile
+    publisher: str
+    subscribers: tuple[str, ...]
+    description: str
+    fields: tuple[FieldSpec, ...] = ()
+    layout: str = ''
+
+    @property
+    def msg_class(self) -> type:
+        return message_class(self.type_name)
+
+    @property
+    def offered_qos(self) -> dict[str, Any]:
+        """The QoS as rosbag2 (metadata version 9) writes it in offered_qos_profiles."""
+        return qos_to_rosbag2(self.qos)
+
+
+STATE = '/wpmec/state'
+DEVICE_DECISION = '/wpmec/decision/devices'
+UAV_DECISION = '/wpmec/decision/uavs'
+METRICS = '/wpmec/metrics'
+CLOCK = '/clock'
+MARKERS = '/wpmec/markers'
+#: Template of the per-UAV path topics; ``uav_path_topic(u)`` gives a concrete one.
+UAV_PATH = '/wpmec/path/uav_<u>'
+
+_TABLE_LAYOUT = ('PointCloud2 table: height 1, width = rows, packed little-endian fields, '
+                 'header.stamp = slot * T, frame map')
+
+TOPICS: dict[str, Topic] = {t.name: t for t in (
+    Topic(STATE, 'sensor_msgs/msg/PointCloud2', _reliable(QOS_DEPTH), SIMULATOR,
+          (DEVICE_SCHEDULER, POLICY, RECORDER),
+          'State at the start of the slot: one row per device (kind 0), then one per UAV (kind 1).',
+          fields=STATE_FIELDS, layout=_TABLE_LAYOUT),
+    Topic(DEVICE_DECISION, 'sensor_msgs/msg/PointCloud2', _reliable(QOS_DEPTH), DEVICE_SCHEDULER,
+          (POLICY, SIMULATOR, RECORDER),
+          'Device side of alternation round i: alpha per device, the common tau and what the '
+          'scheduler found (starved, infeasible); '
+          'final = 1 on the round the simulator applies.',
+          fields=DEVICE_DECISION_FIELDS, layout=_TABLE_LAYOUT),
+    Topic(UAV_DECISION, 'sensor_msgs/msg/PointCloud2', _reliable(QOS_DEPTH), POLICY,
+          (DEVICE_SCHEDULER, SIMULATOR, RECORDER),
+          'UAV side of alternation round i: beta and waypoint per UAV; '
+          'final = 1 on the round the simulator applies.',
+          fields=UAV_DECISION_FIELDS, layout=_TABLE_LAYOUT),
+    Topic(METRICS, 'std_msgs/msg/Float64MultiArray', _reliable(QOS_DEPTH), SIMULATOR,
+          (RECORDER,),
+          'Per-slot metrics after the physics step; data[i] is METRICS_LABELS[i].',
+          layout='data[i] = metric i; layout.dim[i].label = its name (size 1, stride 1)'),
+    Topic(CLOCK, 'rosgraph_msgs/msg/Clock', _reliable(CLOCK_DEPTH), SIMULATOR,
+          (DEVICE_SCHEDULER, POLICY, RECORDER),
+          'Simulation time slot * T, for nodes with use_sim_time (rclpy subscribes best effort, '
+          'which matches a reliable publisher).',
+          layout='clock = slot * T'),
+    Topic(MARKERS, 'visualization_msgs/msg/MarkerArray', _reliable(QOS_DEPTH), SIMULATOR,
+          (RECORDER, RVIZ),
+          'Scene for RViz: devices coloured by energy, UAVs by beta with labels, APs, laser.',
+          layout='namespaces devices, uavs, uav_labels, aps, laser; frame map'),
+    Topic(UAV_PATH, 'nav_msgs/msg/Path', _reliable(QOS_DEPTH), SIMULATOR,
+          (RECORDER, RVIZ),
+          'Trajectory flown so far by UAV u, one topic per UAV.',
+          layout='poses[k].pose.position = waypoint k; frame map'),
+)}
+
+
+def uav_path_topic(u: int) -> Topic:
+    """The path topic of UAV ``u`` ('/wpmec/path/uav_<u>')."""
+    if isinstance(u, bool) or int(u) != u or u < 0:
+        raise ValueError(f'UAV index must be a non-negative integer, got {u!r}')
+    return replace(TOPICS[UAV_PATH], name=UAV_PATH.replace('<u>', str(int(u))))
+
+
+def topic(name: str) -> Topic:
+    """The registry entry of a concrete topic name, per-UAV path topics included."""
+    if name in TOPICS and name != UAV_PATH:
+        return TOPICS[name]
+    prefix = UAV_PATH.split('<u>')[0]
+    if name.startswith(prefix) and name[len(prefix):].isdigit():
+        return uav_path_topic(int(name[len(prefix):]))
+    raise KeyError(f'{name!r} is not a wpmec topic')
+
+
+def all_topics(n_uavs: int) -> list[Topic]:
+    """Every concrete topic of a run with ``n_uavs`` UAVs (what the recorder subscribes to)."""
+    return ([t for t in TOPICS.values() if t.name != UAV_PATH]
+            + [uav_path_topic(u) for u in range(n_uavs)])
+
+
+# ---------------------------------------------------------------------------------------------
+# QoS as rosbag2 writes it
+
+#: RMW_DURATION_INFINITE (INT64_MAX ns) as rosbag2 writes it: {sec: 9223372036, nsec: 854775807}.
+RMW_DURATION_INFINITE = {'sec': 9223372036, 'nsec': 854775807}
+_INFINITE_NS = 2**63 - 1
+
+
+def _duration_dict(d: Duration) -> dict[str, int]:
+    ns = d.nanoseconds
+    if ns <= 0 or ns >= _INFINITE_NS:  # 0 = unspecified, which every RMW treats as infinite
+        return dict(RMW_DURATION_INFINITE)
+    sec, nsec = divmod(ns, 1_000_000_000)
+    return {'sec': sec, 'nsec': nsec}
+
+
+def qos_to_rosbag2(qos: QoSProfile, *, as_discovered: bool = False) -> dict[str, Any]:
+    """One entry of rosbag2's (metadata version 9) ``offered_qos_profiles``: history, depth,
+    reliability, durability, deadline, lifespan, liveliness, liveliness_lease_duration,
+    avoid_ros_namespace_conventions; lower-case enum names; unspecified (0) and infinite
+    durations as {sec: 9223372036, nsec: 854775807}.
+
+    By default it renders the declared profile. ``as_discovered=True`` renders what
+    ``ros2 bag record`` itself writes for a Fast DDS publisher: discovery does not carry the
+    history, so history 'unknown' and depth 0, and system defaults resolved (liveliness
+    automatic). Use one or the other consistently: rosbags yields no messages when the QoS in
+    metadata.yaml and in the MCAP channel differ.
+    """
+    history, depth = qos.history.name.lower(), int(qos.depth)
+    liveliness = qos.liveliness.name.lower()
+    reliability = qos.reliability.name.lower()
+    durability = qos.durability.name.lower()
+    if as_discovered:
+        history, depth = 'unknown', 0
+        if liveliness == 'system_default':
+            liveliness = 'automatic'
+        if reliability == 'system_default':
+            reliability = 'reliable'
+        if durability == 'system_default':
+            durability = 'volatile'
+    return {
+        'history': history,
+        'depth': depth,
+        'reliability': reliability,
+        'durability': durability,
+        'deadline': _duration_dict(qos.deadline),
+        'lifespan': _duration_dict(qos.lifespan),
+        'liveliness': liveliness,
+        'liveliness_lease_duration': _duration_dict(qos.liveliness_lease_duration),
+        'avoid_ros_namespace_conventions': bool(qos.avoid_ros_namespace_conventions),
+    }
+
+
+def qos_from_rosbag2(d: dict[str, Any], *, default_depth: int = QOS_DEPTH) -> QoSProfile:
+    """The QoSProfile a player should offer for a recorded ``offered_qos_profiles`` entry.
+    History 'unknown' (what discovery reports) or a depth of 0 becomes keep_last(default_depth);
+    infinite durations become unspecified (0), which means the same."""
+    def enum(cls: Any, key: str, fallback: Any) -> Any:
+        value = d.get(key)
+        if isinstance(value, int):
+            member = cls(value)
+        else:
+            member = cls.__members__.get(str(value).upper())
+        return fallback if member in (None, cls.UNKNOWN) else member
+
+    def duration(key: str) -> Duration:
+        v = d.get(key) or RMW_DURATION_INFINITE
+        ns = int(v['sec']) * 1_000_000_000 + int(v['nsec'])
+        return Duration(nanoseconds=0 if ns >= _INFINITE_NS else ns)
+
+    history = enum(HistoryPolicy, 'history', HistoryPolicy.KEEP_LAST)
+    depth = int(d.get('depth') or 0)
+    if history in (HistoryPolicy.KEEP_LAST, HistoryPolicy.SYSTEM_DEFAULT) and depth <= 0:
+        history, depth = HistoryPolicy.KEEP_LAST, default_depth
+    return QoSProfile(
+        history=history, depth=depth,
+        reliability=enum(ReliabilityPolicy, 'reliability', ReliabilityPolicy.RELIABLE),
+        durability=enum(DurabilityPolicy, 'durability', DurabilityPolicy.VOLATILE),
+        deadline=duration('deadline'), lifespan=duration('lifespan'),
+        liveliness=enum(LivelinessPolicy, 'liveliness', LivelinessPolicy.AUTOMATIC),
+        liveliness_lease_duration=duration('liveliness_lease_duration'),
+        avoid_ros_namespace_conventions=bool(d.get('avoid_ros_namespace_conventions', False)))
+
+
+def qos_summary(qos: QoSProfile) -> str:
+    """A short human form, e.g. 'reliable, volatile, keep_last(100)'."""
+    hist = qos.history.name.lower()
+    if qos.history == HistoryPolicy.KEEP_LAST:
+        hist = f'keep_last({qos.depth})'
+    return f'{qos.reliability.name.lower()}, {qos.durability.name.lower()}, {hist}'
+
+
+# ---------------------------------------------------------------------------------------------
+# Documentation generated from the registry
+
+
+def _cell(text: str) -> str:
+    return text.replace('|', '\\|').replace('\n', ' ')
+
+
+def _fields_cell(t: Topic) -> str:
+    if t.fields:
+        cols = '; '.join(f'`{f.name}` {_np_name(f.dtype)}: {f.doc}' for f in t.fields)
+        return _cell(cols)
+    if t.name == METRICS:
+        return _cell(', '.join(f'[{i}] `{label}`' for i, label in enumerate(METRICS_LABELS)))
+    return _cell(t.layout)
+
+
+def _np_name(dtype: str) -> str:
+    return np.dtype(dtype).name
+
+
+def topics_markdown() -> str:
+    """README_TOPICS.md, generated from the registry."""
+    lines = [
+        '# wpmec topics',
+        '',
+        'Generated from `wpmec_msgs_py/topics.py` by `topics_markdown()`; do not edit by hand.',
+        'Regenerate with `python -m wpmec_msgs_py.topics > ros_ws/src/wpmec_msgs_py/README_TOPICS.md`.',
+        '',
+        'All types are standard common_interfaces messages, so any ROS 2 Jazzy install can echo,',
+        'record and replay them. Tables travel as `sensor_msgs/msg/PointCloud2` '
+        '(height 1, width = rows, packed little-endian fields, `header.stamp` = slot * T exactly, '
+        'frame `map`).',
+        '',
+        '| topic | type | QoS | publisher | subscribers | fields |',
+        '|---|---|---|---|---|---|',
+    ]
+    for t in TOPICS.values():
+        lines.append('| ' + ' | '.join((
+            f'`{t.name}`', f'`{t.type_name}`', qos_summary(t.qos), t.publisher,
+            ', '.join(t.subscribers), _fields_cell(t))) + ' |')
+    lines += ['', '## What each topic carries', '']
+    for t in TOPICS.values():
+        lines.append(f'- `{t.name}`: {t.description}')
+    lines += [
+        '',
+        '## Metrics',
+        '',
+        f'`{METRICS}` is a `std_msgs/msg/Float64MultiArray`; `layout.dim[i].label` names `data[i]`, '
+        f'so a plotting tool reaches a metric at `{METRICS}/data[i]`.',
+        '',
+        '| i | label | plot path | meaning |',
+        '|---|---|---|---|',
+    ]
+    for i, (label, doc) in enumerate(METRICS_FIELDS):
+        lines.append(f'| {i} | `{label}` | `{METRICS}/data[{i}]` | {_cell(doc)} |')
+    lines += [
+        '',
+        '## QoS',
+        '',
+        f'Data topics are reliable, volatile, keep_last({QOS_DEPTH}): a reliable reader loses a sample '
+        f'only when it falls more than `depth` samples behind, so a burst of up to {QOS_DEPTH} '
+        'messages arrives whole however slow the reader; volatile means a '
+        'late subscriber sees only what is published after it matched. With Fast DDS a publisher '
+        'can see the match (`get_subscription_count()`) before the subscriber has matched it '
+        '(`get_publisher_count()`), and what it publishes in between can be lost (measured: the '
+        'first 1 to 20 messages): a protocol that must not lose its first message waits for both '
+        'sides, or repeats it until answered. Deadline, lifespan and liveliness lease are left '
+        'unspecified (infinite); liveliness is automatic.',
+        '',
+    ]
+    return '\n'.join(lines)
+
+
+if __name__ == '__main__':
+    print(topics_markdown(), end='')
