@@ -123,7 +123,7 @@ METRICS_FIELDS: tuple[tuple[str, str], ...] = (
     ('efficiency', 'computation efficiency eta_t, bit/J'),
     ('harvested_devices', 'energy harvested by the devices this slot, J'),
     ('harvested_uavs', 'energy harvested by the UAVs this slot, J'),
-    ('wasted', 'harvested energy that did not fit the batteries this slot, J'),
+    ('wasted_devices', 'harvested energy that did not fit the device batteries this slot, J'),
     ('uav_violations', 'UAVs that could not pay for their flight this slot (count)'),
     ('device_shortfalls', 'devices that ran a phase at a reduced fraction this slot (count)'),
     ('n_starved', 'devices no tau could satisfy this slot (count)'),
@@ -133,10 +133,18 @@ METRICS_FIELDS: tuple[tuple[str, str], ...] = (
     ('missed', 'decision deadlines missed this slot (count)'),
     ('decision_latency_s', 'wall time from state to final decision, s'),
     ('rounds', 'alternation rounds used this slot (count)'),
+    ('wasted_uavs', 'harvested energy that did not fit the UAV batteries this slot, J'),
+    ('uav_unpaid', 'flight energy a charging UAV could not pay even with its harvest, J'),
+    ('n_type1_devices', 'devices with alpha = 1 this slot (count)'),
+    ('n_type2_devices', 'devices with alpha = 0 this slot (count)'),
+    ('n_type1_uavs', 'UAVs serving this slot, after forced charging (count)'),
+    ('n_type2_uavs', 'UAVs charging this slot (count)'),
+    ('audit_error', 'relative error of the slot energy books (should be < 1e-9)'),
 )
 METRICS_LABELS: tuple[str, ...] = tuple(label for label, _ in METRICS_FIELDS)
 METRICS_INDEX: dict[str, int] = {label: i for i, label in enumerate(METRICS_LABELS)}
 #: Metrics that count things: non-negative integers.
 METRICS_COUNTS: frozenset[str] = frozenset(
     ('slot', 'uav_violations', 'device_shortfalls', 'n_starved', 'infeasible',
-     'deadline_misses', 'missed', 'rounds'))
+     'deadline_misses', 'missed', 'rounds', 'n_type1_devices', 'n_type2_devices',
+     'n_type1_uavs', 'n_type2_uavs'))

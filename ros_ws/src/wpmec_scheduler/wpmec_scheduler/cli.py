@@ -41,6 +41,9 @@ def _run_dir(name: str | None, algorithm: str) -> Path:
 
 
 def cmd_run(args) -> int:
+    if not args.headless:
+        from .run_graph import run_graph
+        return run_graph(args, scenario_from_args(args), _run_dir(args.name, args.algorithm))
     from .algorithms import make_algorithm
     from .rollout import run_headless, summarize_envs
     from wpmec_sim.metrics import format_summary
@@ -103,12 +106,24 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--model", metavar="DIR", help="model directory for a learned algorithm")
     r.add_argument("--slots", type=int, default=300, help="slots to run (default: %(default)s)")
     r.add_argument("--name", help="run name: output in runs/<name>/ (default: algorithm-time)")
+    r.add_argument("--headless", action="store_true",
+                   help="run the headless environment in this process instead of the node graph")
+    r.add_argument("--rate", type=float, default=0.0,
+                   help="graph: slots per slot length of wall time (0 = as fast as the decisions "
+                   "come; 1 = real time) (default: %(default)s)")
+    r.add_argument("--deadline", type=float, default=2.0, metavar="S",
+                   help="graph: wall-time deadline of a slot's decisions; with --rate R it is "
+                   "also kept under 0.9 T/R (default: %(default)s)")
+    r.add_argument("--no-viz", action="store_true", help="graph: no markers/paths")
     r.set_defaults(func=cmd_run)
 
     c = sub.add_parser("config", help="list every parameter, or --show the resolved scenario")
     add_scenario_options(c)
     c.add_argument("--show", action="store_true", help="print the resolved scenario as YAML")
     c.set_defaults(func=cmd_config)
+
+    from .distral.train import add_train_parser
+    add_train_parser(sub)
     return p
 
 

@@ -38,7 +38,7 @@ def run_headless(cfg: WpmecConfig, policy: UavPolicy, device_scheduler: DeviceSc
             if d.devices.n_starved is not None:
                 extra["n_starved"] = int(d.devices.n_starved[i])
                 extra["infeasible"] = bool(d.devices.infeasible[i])
-            per_env[i].append(slot_metrics(rec, i, **extra))
+            per_env[i].append(slot_metrics(rec, cfg.world.slot_length, i, **extra))
         if on_slot is not None:
             on_slot(t, [e[-1] for e in per_env])
     return per_env

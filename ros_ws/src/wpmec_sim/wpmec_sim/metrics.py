@@ -9,24 +9,30 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from wpmec_msgs_py.schema import METRICS_LABELS  # numpy-only: the one list of metric names
 
 from .physics import SlotRecord
 
-# The per-slot numbers carried by SlotRecord that the metrics keep (all scalars per env).
-RECORD_KEYS = ("bits_local", "bits_offloaded", "bits", "energy_devices", "energy_uavs", "energy",
-               "efficiency", "harvested_devices", "harvested_uavs", "wasted_devices",
-               "wasted_uavs", "uav_violations", "uav_unpaid", "device_shortfalls", "tau",
-               "n_type1_devices", "n_type2_devices", "n_type1_uavs", "n_type2_uavs",
-               "audit_error")
+# The metrics that come from the physics record; the others are the loop's (rounds, misses...).
+RECORD_KEYS = tuple(k for k in METRICS_LABELS if k in SlotRecord.__dataclass_fields__
+                    and k != "slot")
+LOOP_KEYS = tuple(k for k in METRICS_LABELS if k not in RECORD_KEYS and k != "slot")
+# Metrics that depend on wall time, not on the simulated world: left out of comparisons.
+WALL_TIME_KEYS = ("decision_latency_s",)
 
 
-def slot_metrics(record: SlotRecord, env: int = 0, **extra) -> dict:
-    """The metrics of one slot of environment ``env`` as plain floats, plus ``extra`` keys."""
-    out = {"slot": int(record.slot)}
+def slot_metrics(record: SlotRecord, slot_length: float, env: int = 0, **extra) -> dict:
+    """Every metric label of one slot of environment ``env`` as a float (loop metrics from
+    ``extra``, 0 when not given; sim_time = slot * T unless given)."""
+    extra.setdefault("sim_time", record.slot * slot_length)
+    unknown = set(extra) - set(LOOP_KEYS)
+    if unknown:
+        raise KeyError(f"not a metric label: {sorted(unknown)}")
+    out = {"slot": float(record.slot)}
     for k in RECORD_KEYS:
         out[k] = float(getattr(record, k)[env])
-    out.update({k: (float(v) if isinstance(v, (int, float, np.number, bool, np.bool_)) else v)
-                for k, v in extra.items()})
+    for k in LOOP_KEYS:
+        out[k] = float(extra.get(k, 0.0))
     return out
 
 

@@ -105,7 +105,10 @@ def write_params_file(path: Path, nodes: dict[str, dict[str, Any]]) -> Path:
     doc = {}
     for name, params in nodes.items():
         doc.update(node_params_yaml(name, nest(params)))
-    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    class NoAliases(yaml.SafeDumper):  # rcl's params parser refuses YAML anchors/aliases
+        def ignore_aliases(self, data):
+            return True
+    path.write_text(yaml.dump(doc, Dumper=NoAliases, sort_keys=False))
     return path
 
 

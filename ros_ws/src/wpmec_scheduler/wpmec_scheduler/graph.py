@@ -1,0 +1,160 @@
+"""The node graph as data: which nodes a run starts, with which parameters — stated once.
+
+``wpmec run`` starts these as separate processes; ``launch/wpmec.launch.py`` (for a full ROS 2
+install) is checked against the same list by a test.
+"""
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from wpmec_sim.config import WpmecConfig, flatten
+from wpmec_sim.ros_params import write_params_file
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    package: str      # ROS package (ros2 run <package> <executable>)
+    executable: str   # console script / installed executable name
+    name: str         # node name (the params-file key)
+    module: str       # python -m entry here
+
+
+NODES = (
+    NodeSpec("wpmec_sim", "simulator", "simulator", "wpmec_sim.simulator_node"),
+    NodeSpec("wpmec_scheduler", "device_scheduler", "device_scheduler",
+             "wpmec_scheduler.device_scheduler_node"),
+    NodeSpec("wpmec_scheduler", "policy", "policy", "wpmec_scheduler.policy_node"),
+)
+RECORDER = NodeSpec("wpmec_sim", "recorder", "recorder", "wpmec_sim.recorder_node")
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    algorithm: str = "greedy"
+    device_side: str = "mural"
+    model_dir: str = ""
+    rate: float = 0.0
+    decision_timeout: float = 2.0
+    slots: int = 300
+    summary_path: str = ""
+    visualization: bool = True
+    record: bool = False
+    bag_dir: str = ""
+
+
+def node_parameters(cfg: WpmecConfig, opt: RunOptions) -> dict[str, dict]:
+    """Every node's parameters for one run (the content of its params file)."""
+    scenario = flatten(cfg)
+    params = {
+        "simulator": {**scenario, "sim.rate": opt.rate, "sim.decision_timeout": opt.decision_timeout,
+                      "sim.slots": opt.slots, "sim.summary_path": opt.summary_path,
+                      "sim.visualization": opt.visualization,
+                      "sim.expect_nodes": 3 if opt.record else 2},
+        "device_scheduler": {**scenario, "scheduler.device_side": opt.device_side},
+        "policy": {**scenario, "policy.algorithm": opt.algorithm, "policy.model_dir": opt.model_dir},
+    }
+    if opt.record:
+        params["recorder"] = {"num_uavs": cfg.world.num_uavs, "bag_dir": opt.bag_dir,
+                              "algorithm": opt.algorithm}
+    return params
+
+
+def nodes_for(opt: RunOptions) -> list[NodeSpec]:
+    return list(NODES) + ([RECORDER] if opt.record else [])
+
+
+def free_domain_id() -> int:
+    """ROS_DOMAIN_ID of the environment if set, else a random one in 100..199."""
+    env = os.environ.get("ROS_DOMAIN_ID")
+    return int(env) if env not in (None, "") else random.SystemRandom().randint(100, 199)
+
+
+def graph_environment(domain_id: int) -> dict[str, str]:
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
+    return env
+
+
+class Graph:
+    """The processes of one run; a context manager that always stops what it started."""
+
+    def __init__(self, cfg: WpmecConfig, opt: RunOptions, run_dir: Path, domain_id: int,
+                 *, executables: dict[str, str] | None = None):
+        self.cfg, self.opt, self.run_dir, self.domain_id = cfg, opt, Path(run_dir), domain_id
+        self.executables = executables or {}
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.logs: dict[str, Path] = {}
+
+    def command(self, spec: NodeSpec, params_file: Path) -> list[str]:
+        exe = self.executables.get(spec.name)
+        head = [exe] if exe else [sys.executable, "-m", spec.module]
+        return head + ["--ros-args", "--params-file", str(params_file)]
+
+    def start(self, names: list[str] | None = None) -> None:
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        params_file = write_params_file(self.run_dir / "params.yaml",
+                                        node_parameters(self.cfg, self.opt))
+        env = graph_environment(self.domain_id)
+        for spec in nodes_for(self.opt):
+            if names is not None and spec.name not in names:
+                continue
+            log = self.run_dir / f"{spec.name}.log"
+            self.logs[spec.name] = log
+            self.procs[spec.name] = subprocess.Popen(
+                self.command(spec, params_file), env=env, stdout=log.open("w"),
+                stderr=subprocess.STDOUT, start_new_session=True)
+
+    def restart(self, name: str) -> None:
+        self.start([name])
+
+    def kill(self, name: str, sig=signal.SIGKILL) -> None:
+        p = self.procs.get(name)
+        if p is not None and p.poll() is None:
+            p.send_signal(sig)
+            p.wait(timeout=10)
+
+    def wait(self, name: str, timeout: float) -> int | None:
+        try:
+            return self.procs[name].wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def failed(self) -> dict[str, int]:
+        """Processes that exited with an error."""
+        return {n: p.returncode for n, p in self.procs.items()
+                if p.poll() is not None and p.returncode not in (0, None)}
+
+    def stop(self, timeout: float = 10.0) -> None:
+        """SIGINT every process, then SIGKILL what is still alive after ``timeout``."""
+        for p in self.procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        end = time.monotonic() + timeout
+        for p in self.procs.values():
+            try:
+                p.wait(timeout=max(0.1, end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+    def log_tail(self, name: str, lines: int = 20) -> str:
+        try:
+            return "\n".join(self.logs[name].read_text().splitlines()[-lines:])
+        except (KeyError, OSError):
+            return ""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()

@@ -1,0 +1,38 @@
+"""What the device-scheduler and policy nodes share: parameters, start-up and spinning."""
+from __future__ import annotations
+
+import sys
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.parameter import Parameter
+
+from wpmec_sim.config import ConfigError, WpmecConfig
+from wpmec_sim.ros_params import declare_dataclass, read_dataclass
+
+
+def declare_scenario(node) -> WpmecConfig:
+    """Declare the scenario parameters, read and validate them; use simulation time."""
+    declare_dataclass(node, WpmecConfig)
+    if not node.has_parameter("use_sim_time"):
+        node.declare_parameter("use_sim_time", True)
+    node.set_parameters([Parameter("use_sim_time", value=True)])
+    return read_dataclass(node, WpmecConfig)
+
+
+def run_node(factory, name: str, args=None) -> None:
+    """rclpy.init, build the node, spin until SIGINT/SIGTERM, always try_shutdown."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = factory()
+        rclpy.spin(node)
+    except ConfigError as exc:
+        print(f"{name}: invalid parameter: {exc}", file=sys.stderr)
+        sys.exit(2)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -1,0 +1,215 @@
+"""``ros2 run wpmec_sim simulator``: owns the world and paces the slots (a thin adapter).
+
+Per slot: publish /clock and /wpmec/state, collect the decisions of the slot
+(``SlotCoordinator``), apply the final pair as soon as it is complete — or the fallback when the
+wall-time deadline passes — step the physics, publish /wpmec/metrics and the visualization.
+``rate`` > 0 paces slots at T / rate of wall time (the deadline stays inside the slot);
+``rate`` = 0 starts the next slot as soon as the last one is applied.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import rclpy
+import rclpy.task
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from wpmec_msgs_py import topics as T
+from wpmec_msgs_py.contract import DeviceDecisionMsg, InputGuard, UavDecisionMsg
+from wpmec_msgs_py.tables import slot_to_stamp
+from wpmec_msgs_py.viz import scene_markers, uav_path
+
+from .config import ConfigError, WpmecConfig, param, to_dict
+from .messages import devices_from_msg, metrics_to_msg, state_to_msg, uav_from_msg
+from .metrics import summarize
+from .ros_params import declare_dataclass, read_dataclass
+from .slot_coordinator import SlotCoordinator
+
+
+@dataclass(frozen=True)
+class SimulatorParams:
+    """The simulator node's own parameters (the scenario is WpmecConfig's)."""
+    rate: float = param(0.0, "slots per slot-length of wall time; 0 = as fast as decisions come",
+                        ge=0, le=1e6)
+    decision_timeout: float = param(2.0, "wall-time deadline for a slot's final decisions",
+                                    gt=0, le=3600, unit="s")
+    slots: int = param(0, "slots to run, then exit; 0 = run until stopped", ge=0, le=10**9)
+    expect_nodes: int = param(2, "subscribers of /wpmec/state to wait for before slot 0", ge=0,
+                              le=100)
+    startup_timeout: float = param(30.0, "longest wait for those subscribers", ge=0, unit="s")
+    summary_path: str = param("", "write the run summary and per-slot metrics here at exit")
+    visualization: bool = param(True, "publish /wpmec/markers and /wpmec/path/uav_<u>")
+
+
+class SimulatorNode(Node):
+    def __init__(self):
+        super().__init__("simulator")
+        declare_dataclass(self, WpmecConfig)
+        declare_dataclass(self, SimulatorParams, "sim.")
+        self.cfg: WpmecConfig = read_dataclass(self, WpmecConfig)
+        self.params: SimulatorParams = read_dataclass(self, SimulatorParams, "sim.")
+        from .config import validate
+        validate(self.params)
+        self.T = self.cfg.world.slot_length
+        self.core = SlotCoordinator(self.cfg, self.cfg.world.seed)
+        self.guard = InputGuard(self.get_logger())
+        self.slot_metrics: list[dict] = []
+        self.done = rclpy.task.Future()
+
+        def pub(name):
+            t = T.topic(name)
+            return self.create_publisher(t.msg_class, t.name, t.qos)
+        self.state_pub = pub(T.STATE)
+        self.metrics_pub = pub(T.METRICS)
+        self.clock_pub = pub(T.CLOCK)
+        if self.params.visualization:
+            self.marker_pub = pub(T.MARKERS)
+            self.path_pubs = [pub(T.uav_path_topic(u).name) for u in range(self.cfg.world.num_uavs)]
+            self.paths = [[] for _ in range(self.cfg.world.num_uavs)]
+        for name, cb in ((T.DEVICE_DECISION, self._on_devices), (T.UAV_DECISION, self._on_uavs)):
+            t = T.topic(name)
+            self.create_subscription(t.msg_class, t.name, cb, t.qos)
+
+        period = self.T / self.params.rate if self.params.rate > 0 else None
+        self.deadline = self.params.decision_timeout if period is None else min(
+            self.params.decision_timeout, 0.9 * period)
+        self.slot_open = False
+        self.slot_started = 0.0
+        self._startup_begin = time.monotonic()
+        self._settled = None
+        self._startup = self.create_timer(0.05, self._wait_for_graph)
+        self._watchdog = self.create_timer(min(0.01, self.deadline / 4), self._check_deadline)
+        self._pacer = self.create_timer(period, self._on_pace) if period else None
+        self.get_logger().info(
+            f"simulator: M={self.cfg.world.num_devices} U={self.cfg.world.num_uavs} "
+            f"APs={self.cfg.world.num_aps} seed={self.cfg.world.seed} rate={self.params.rate} "
+            f"deadline={self.deadline:.3f}s slots={self.params.slots or 'unlimited'}")
+
+    # -- start-up ------------------------------------------------------------------------------
+    def _wait_for_graph(self):
+        # Wait for the subscribers of the state and for publishers of both decisions, then a
+        # short settle time: a publisher sees a match before its subscriber does, and volatile
+        # messages sent in between are lost.
+        have = self.state_pub.get_subscription_count()
+        deciders = min(self.count_publishers(T.DEVICE_DECISION), self.count_publishers(T.UAV_DECISION))
+        waited = time.monotonic() - self._startup_begin
+        ready = have >= self.params.expect_nodes and (deciders >= 1 or not self.params.expect_nodes)
+        if ready and self._settled is None:
+            self._settled = time.monotonic()
+        if waited < self.params.startup_timeout and (
+                not ready or time.monotonic() - self._settled < 0.5):
+            return
+        if have < self.params.expect_nodes:
+            self.get_logger().warning(f"starting with {have} of {self.params.expect_nodes} "
+                                      "expected state subscribers; missing decisions fall back")
+        self._startup.cancel()
+        self.running = True
+        if self._pacer is None:
+            self._begin_slot()
+
+    # -- the slot loop ------------------------------------------------------------------------
+    def _on_pace(self):
+        if getattr(self, "running", False) and not self.slot_open and not self.done.done():
+            self._begin_slot()
+
+    def _begin_slot(self):
+        state = self.core.begin_slot()
+        stamp = slot_to_stamp(state.slot, self.T)
+        self.clock_pub.publish(Clock(clock=stamp))
+        self.state_pub.publish(state_to_msg(state, self.cfg).to_msg(self.T))
+        self.slot_open = True
+        self.slot_started = time.monotonic()
+
+    def _on_devices(self, msg):
+        m = self.guard.accept(T.DEVICE_DECISION, DeviceDecisionMsg.from_msg, msg, self.T,
+                              M=self.cfg.world.num_devices)
+        if m is None:
+            return
+        reason = self.core.offer_devices(m.slot, m.round, devices_from_msg(m))
+        self._after_offer(T.DEVICE_DECISION, reason)
+
+    def _on_uavs(self, msg):
+        m = self.guard.accept(T.UAV_DECISION, UavDecisionMsg.from_msg, msg, self.T,
+                              U=self.cfg.world.num_uavs)
+        if m is None:
+            return
+        reason = self.core.offer_uav(m.slot, m.round, m.final, uav_from_msg(m))
+        self._after_offer(T.UAV_DECISION, reason)
+
+    def _after_offer(self, topic, reason):
+        if reason is not None:
+            self.guard.count(topic, reason)
+        elif self.slot_open and self.core.ready:
+            self._finish_slot()
+
+    def _check_deadline(self):
+        if self.slot_open and time.monotonic() - self.slot_started > self.deadline:
+            self._finish_slot()
+
+    def _finish_slot(self):
+        self.slot_open = False
+        out = self.core.finish()
+        self.slot_metrics.append(out.metrics)
+        self.metrics_pub.publish(metrics_to_msg(out.metrics).to_msg())
+        if self.params.visualization:
+            self._publish_visualization(out)
+        if out.missed and self.core.deadline_misses <= 3:
+            self.get_logger().warning(f"slot {out.record.slot}: decision deadline missed, "
+                                      "fallback applied")
+        if self.params.slots and len(self.slot_metrics) >= self.params.slots:
+            self.done.set_result(True)
+            return
+        if self._pacer is None:
+            self._begin_slot()
+
+    def _publish_visualization(self, out):
+        state = self.core.state
+        stamp = slot_to_stamp(out.record.slot, self.T)
+        H = self.cfg.world.uav_altitude
+        uav_xyz = np.column_stack([state.uav_xy[0], np.full(state.uav_xy.shape[1], H)])
+        self.marker_pub.publish(scene_markers(
+            stamp, device_xyz=np.column_stack([state.device_xy[0], np.zeros(state.device_xy.shape[1])]),
+            device_energy=state.device_energy[0], device_capacity=self.cfg.device.battery_capacity,
+            uav_xyz=uav_xyz, uav_beta=out.record.beta[0], ap_xyz=state.ap_xyz[0],
+            laser_xyz=np.array(self.cfg.world.laser_position)))
+        for u, p in enumerate(self.path_pubs):
+            self.paths[u].append(uav_xyz[u])
+            p.publish(uav_path(np.array(self.paths[u][-500:]), stamp))
+
+    # -- exit ------------------------------------------------------------------------------------
+    def write_summary(self):
+        if not self.params.summary_path:
+            return
+        path = Path(self.params.summary_path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        doc = {"mode": "graph", "config": to_dict(self.cfg), "summary": summarize(self.slot_metrics),
+               "dropped_messages": self.guard.summary(), "per_slot": self.slot_metrics}
+        path.write_text(json.dumps(doc, indent=1))
+
+
+def main(args=None):
+    rclpy.init(args=args)  # rclpy turns SIGINT and SIGTERM into a shutdown of the context
+    node = None
+    try:
+        node = SimulatorNode()
+        rclpy.spin_until_future_complete(node, node.done)
+    except ConfigError as exc:
+        print(f"simulator: invalid parameter: {exc}", file=sys.stderr)
+        sys.exit(2)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.write_summary()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
