@@ -51,7 +51,8 @@ def uav_decision(U=4, **kw):
 def metrics(**kw):
     d = {k: float(i) + 0.5 for i, k in enumerate(METRICS_LABELS)}
     d.update(slot=12, uav_violations=0, device_shortfalls=3, n_starved=1, infeasible=0, tau=0.4375,
-             deadline_misses=2, missed=0, rounds=3, efficiency=1.2345678901234567e6)
+             deadline_misses=2, missed=0, rounds=3, efficiency=1.2345678901234567e6,
+             n_type1_devices=30, n_type2_devices=10, n_type1_uavs=3, n_type2_uavs=1)
     d.update(kw)
     return d
 
@@ -141,7 +142,7 @@ def test_metrics_round_trip_exact():
 def test_metrics_labels_defined_once_and_required_ones_present():
     required = ('slot', 'sim_time', 'bits_local', 'bits_offloaded', 'bits', 'energy_devices',
                 'energy_uavs', 'energy', 'efficiency', 'harvested_devices', 'harvested_uavs',
-                'wasted', 'uav_violations', 'device_shortfalls', 'n_starved', 'infeasible', 'tau',
+                'wasted_devices', 'wasted_uavs', 'uav_violations', 'device_shortfalls', 'n_starved', 'infeasible', 'tau',
                 'deadline_misses', 'missed', 'decision_latency_s', 'rounds')
     assert isinstance(METRICS_LABELS, tuple) and len(set(METRICS_LABELS)) == len(METRICS_LABELS)
     assert set(required) <= set(METRICS_LABELS)
@@ -298,9 +299,9 @@ def test_metrics_validation(kw, field):
 
 def test_metrics_missing_label_and_bad_layout():
     d = metrics()
-    del d['wasted']
+    del d['wasted_devices']
     e = err(MetricsMsg.from_dict, d)
-    assert e.reason == 'missing' and 'wasted' in str(e)
+    assert e.reason == 'missing' and 'wasted_devices' in str(e)
     msg = MetricsMsg.from_dict(metrics()).to_msg()
     msg.layout.dim[3].label = 'bogus'
     assert err(MetricsMsg.from_msg, msg).field == 'layout.dim'
