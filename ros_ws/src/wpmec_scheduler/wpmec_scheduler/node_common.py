@@ -34,5 +34,15 @@ def run_node(factory, name: str, args=None) -> None:
         pass
     finally:
         if node is not None:
+            log_drops(node)
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def log_drops(node) -> None:
+    """At exit, one line with the malformed/stale messages the node dropped, per topic."""
+    guard = getattr(node, "guard", None)
+    if guard is not None:
+        # print, not the logger: the context may already be shut down after SIGINT
+        print(f"[{node.get_name()}] dropped messages: {guard.total} {guard.summary()}",
+              flush=True)

@@ -207,6 +207,8 @@ def main(args=None):
     finally:
         if node is not None:
             node.write_summary()
+            print(f"[simulator] dropped messages: {node.guard.total} {node.guard.summary()}",
+                  flush=True)
             node.destroy_node()
         rclpy.try_shutdown()
 
