@@ -1,0 +1,131 @@
+"""Slots per second through the node graph vs a bare rclpy relay with the same hops.
+
+    .venv/bin/python tests/benchmarks/bench_graph.py [--slots 1000] [--sizes 40x4 100x8]
+
+For each (M, U) it runs the real graph (simulator, device_scheduler, policy; greedy, rate 0) and
+reports slots/s after start-up, the mean decision latency and each node's peak RSS (VmHWM). In
+the same run it measures a bare relay of three rclpy processes passing a message of the state's
+size around the same hop sequence as one slot of the graph (state -> devices r1 -> uavs r1 ->
+devices r2 -> uavs r2): the bound that rclpy itself sets on this machine.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from wpmec_scheduler.graph import Graph, RunOptions
+from wpmec_sim.config import make_config
+
+HOPS = 5  # greedy converges at round 2: state, devices r1, uavs r1, devices r2, uavs r2
+
+
+def rss_peak_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def run_graph(m: int, u: int, slots: int, domain: int) -> dict:
+    cfg = make_config(overrides=[f"world.num_devices={m}", f"world.num_uavs={u}"])
+    with tempfile.TemporaryDirectory() as d:
+        opt = RunOptions(slots=slots, summary_path=f"{d}/summary.json", visualization=False)
+        with Graph(cfg, opt, Path(d), domain) as g:
+            g.start()
+            peaks = {}
+            while g.procs["simulator"].poll() is None:
+                for n, p in g.procs.items():
+                    if p.poll() is None:
+                        peaks[n] = rss_peak_mb(p.pid)
+                time.sleep(0.1)
+        doc = json.loads(Path(f"{d}/summary.json").read_text())
+    lat = [s["decision_latency_s"] for s in doc["per_slot"]]
+    # Slot rate from the simulator's own latencies (start-up excluded): slot time ~ latency.
+    steady = lat[len(lat) // 10:]
+    return {"slots_per_s": len(steady) / sum(steady), "latency_ms": 1e3 * sum(steady) / len(steady),
+            "misses": doc["summary"].get("missed_total", 0), "peak_rss_mb": peaks}
+
+
+RELAY = r'''
+import os, sys, time
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import UInt8MultiArray
+role, n, size = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+rclpy.init()
+node = rclpy.create_node("relay_" + role)
+qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+pub = {r: node.create_publisher(UInt8MultiArray, f"hop{r}", qos) for r in range(5)}
+# hop k is published by: sim 0, sched 1 and 3, policy 2 and 4 (sim receives 4)
+mine = {"sim": [4], "sched": [0, 2], "policy": [1, 3]}[role]
+msg = UInt8MultiArray(); msg.data = bytes(size)
+count = [0]; t = [0.0, 0.0]
+def on(k):
+    def cb(_):
+        if role == "sim":
+            count[0] += 1
+            if count[0] == 50: t[0] = time.perf_counter()
+            if count[0] == n: t[1] = time.perf_counter(); raise SystemExit
+            pub[0].publish(msg)
+        else:
+            pub[k + 1].publish(msg)
+    return cb
+for k in mine:
+    node.create_subscription(UInt8MultiArray, f"hop{k}", on(k), qos)
+if role == "sim":
+    while min(pub[0].get_subscription_count(), node.count_publishers("hop4")) < 1:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    time.sleep(1.0); pub[0].publish(msg)
+from rclpy.executors import ExternalShutdownException
+try:
+    rclpy.spin(node)
+except SystemExit:
+    print((n - 50) / (t[1] - t[0]))
+except (KeyboardInterrupt, ExternalShutdownException):
+    pass
+rclpy.try_shutdown()
+'''
+
+
+def run_relay(slots: int, size: int, domain: int) -> float:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    others = [subprocess.Popen([sys.executable, "-c", RELAY, r, str(slots), str(size)], env=env)
+              for r in ("sched", "policy")]
+    try:
+        out = subprocess.run([sys.executable, "-c", RELAY, "sim", str(slots), str(size)],
+                             env=env, capture_output=True, text=True, timeout=300)
+        return float(out.stdout.strip().splitlines()[-1])
+    finally:
+        for p in others:
+            p.terminate()
+            p.wait()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--slots", type=int, default=1000)
+    ap.add_argument("--sizes", nargs="+", default=["40x4", "100x8"])
+    args = ap.parse_args()
+    print(f"machine: {os.cpu_count()} cores; load average {os.getloadavg()}")
+    print("| M | U | graph slots/s | mean decision latency (ms) | bare relay slots/s "
+          "(5 hops) | graph / bare | misses | peak RSS MB (sim / sched / policy) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for i, size in enumerate(args.sizes):
+        m, u = map(int, size.split("x"))
+        g = run_graph(m, u, args.slots, 60 + i)
+        state_bytes = 36 * (m + u)  # the state table's row size times rows
+        bare = run_relay(args.slots, state_bytes, 70 + i)
+        peaks = g["peak_rss_mb"]
+        print(f"| {m} | {u} | {g['slots_per_s']:.0f} | {g['latency_ms']:.2f} | {bare:.0f} | "
+              f"{g['slots_per_s'] / bare:.2f} | {g['misses']} | {peaks.get('simulator', 0):.0f} / "
+              f"{peaks.get('device_scheduler', 0):.0f} / {peaks.get('policy', 0):.0f} |")
+
+
+if __name__ == "__main__":
+    main()
