@@ -1,0 +1,353 @@
+"""``wpmec experiments``: the sweeps of model.md section 9 for every algorithm of section 8.
+
+Average efficiency (Mbit/J), bits and energy against the number of devices, of APs and of UAVs,
+over several held-out seeds; execution time per slot against M; convergence of the learned
+algorithms (from their model cards). Runs headless in parallel over the cores, caches every
+finished run (an interrupted sweep resumes), and writes ``runs.csv``, PNG plots (one panel per
+metric, one line per algorithm, mean +- std over seeds as a band) and ``results.md``.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import hashlib
+import json
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from wpmec_sim.config import WpmecConfig, load_config, to_dict
+
+# Held-out evaluation seeds: training uses seeds below 1000 (distral/config.py).
+SEED_BASE = 1000
+
+FULL = {
+    "devices": ("world.num_devices", [20, 40, 60, 80, 100]),
+    "aps": ("world.num_aps", [4, 5, 6, 7, 8, 9]),
+    "uavs": ("world.num_uavs", [4, 5, 6, 7, 8]),
+}
+QUICK = {
+    "devices": ("world.num_devices", [20, 40]),
+    "aps": ("world.num_aps", [4, 6]),
+    "uavs": ("world.num_uavs", [4, 5]),
+}
+METRICS = (("efficiency_mbit_per_j", "average efficiency (Mbit/J)", 1.0),
+           ("bits_per_slot", "average bits per slot (Mbit)", 1e-6),
+           ("energy_per_slot_j", "average energy per slot (J)", 1.0))
+
+
+@dataclass(frozen=True)
+class Point:
+    algorithm: str
+    sweep: str
+    value: int
+    seed: int
+    slots: int
+
+    def key(self, base: WpmecConfig, sweeps: dict) -> str:
+        """Cache key of the run itself, so the default point shared by the three sweeps runs
+        once: the algorithm, the point's full scenario and the slots."""
+        cfg = point_config(base, sweeps, self)
+        return f"{self.algorithm}_{config_hash(cfg)}_n{self.slots}"
+
+
+def config_hash(cfg: WpmecConfig) -> str:
+    return hashlib.sha256(json.dumps(to_dict(cfg), sort_keys=True).encode()).hexdigest()[:10]
+
+
+def point_config(base: WpmecConfig, sweeps: dict, p: Point) -> WpmecConfig:
+    key, _ = sweeps[p.sweep]
+    return base.replace(**{key: p.value, "world.seed": p.seed})
+
+
+def run_point(base: dict, sweeps: dict, p: Point) -> dict:
+    """One headless run (in a worker process): the row of runs.csv."""
+    import torch
+    torch.set_num_threads(1)
+    from .algorithms import make_algorithm
+    from .rollout import run_headless
+    from wpmec_sim.config import make_config
+    from wpmec_sim.metrics import summarize
+    cfg = point_config(make_config(base), sweeps, p)
+    policy, side = make_algorithm(p.algorithm, cfg)
+    t0 = time.perf_counter()
+    slots = run_headless(cfg, policy, side, p.slots)[0]
+    wall = time.perf_counter() - t0
+    s = summarize(slots)
+    return {**asdict(p), "efficiency_mbit_per_j": s["efficiency_mbit_per_j"],
+            "bits_per_slot": s["bits_per_slot"], "energy_per_slot_j": s["energy_per_slot_j"],
+            "uav_violations": s["uav_violations"], "device_shortfalls": s["device_shortfalls"],
+            "decision_ms_per_slot": s.get("mean_decision_latency_ms", float("nan")),
+            "wall_s": wall}
+
+
+def run_sweeps(base: WpmecConfig, algorithms: list[str], sweeps: dict, seeds: int, slots: int,
+               cache: Path, workers: int, progress=None) -> list[dict]:
+    points = [Point(a, s, v, SEED_BASE + i, slots) for s, (_, values) in sweeps.items()
+              for v in values for a in algorithms for i in range(seeds)]
+    keys = {p: p.key(base, sweeps) for p in points}
+    cache.mkdir(parents=True, exist_ok=True)
+    results: dict[str, dict] = {}
+    for k in set(keys.values()):
+        f = cache / f"{k}.json"
+        if f.exists():
+            results[k] = json.loads(f.read_text())
+    todo = {}
+    for p in points:  # one run per distinct key
+        if keys[p] not in results:
+            todo.setdefault(keys[p], p)
+    if progress:
+        progress.total = len(results) + len(todo)
+        progress.update(len(results))
+    base_dict = to_dict(base)
+    if todo:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futs = {pool.submit(run_point, base_dict, sweeps, p): k for k, p in todo.items()}
+            for fut in as_completed(futs):
+                results[futs[fut]] = row = fut.result()
+                (cache / f"{futs[fut]}.json").write_text(json.dumps(row))
+                if progress:
+                    progress.update(1)
+    # Every point gets its row (the shared default point appears in each sweep).
+    return [{**results[keys[p]], **asdict(p)} for p in points]
+
+
+def time_per_slot(base: WpmecConfig, algorithms: list[str], values: list[int],
+                  slots: int) -> list[dict]:
+    """Execution time per slot (alternation: tau* + policy) against M, one process, in turn."""
+    from .algorithms import make_algorithm
+    from .rollout import run_headless
+    out = []
+    for a in algorithms:
+        for m in values:
+            cfg = base.replace(**{"world.num_devices": m, "world.seed": SEED_BASE})
+            policy, side = make_algorithm(a, cfg)
+            run_headless(cfg, policy, side, 3)  # warm-up (imports, first torch call)
+            slots_m = run_headless(cfg, policy, side, slots)[0]
+            lat = np.array([s["decision_latency_s"] for s in slots_m]) * 1e3
+            out.append({"algorithm": a, "num_devices": m, "ms_per_slot": float(np.median(lat)),
+                        "ms_per_slot_p90": float(np.percentile(lat, 90))})
+    return out
+
+
+def convergence(algorithms: list[str]) -> list[dict]:
+    """Episodes and seconds to 95 % of the final plateau, from the committed model cards."""
+    from .algorithms import ALGORITHMS, REPO_MODELS
+    rows, seen = [], set()
+    for a in algorithms:
+        model = ALGORITHMS[a][1]
+        if model is None or model in seen:
+            continue
+        seen.add(model)
+        try:
+            card = json.loads((REPO_MODELS / model / "card.json").read_text())
+        except (OSError, ValueError):
+            continue
+        tr = card.get("training", card)
+        rows.append({"model": model, "algorithm": card.get("algorithm", a),
+                     "episodes_to_convergence": tr.get("episodes_to_convergence"),
+                     "seconds_to_convergence": tr.get("seconds_to_convergence"),
+                     "training_wall_s": tr.get("wall_time_s", tr.get("training_time_s"))})
+    return rows
+
+
+def aggregate(rows: list[dict]) -> dict:
+    """(sweep, value, algorithm) -> {metric: (mean, std)} over seeds."""
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault((r["sweep"], r["value"], r["algorithm"]), []).append(r)
+    return {k: {m: (float(np.mean([r[m] for r in v])), float(np.std([r[m] for r in v])))
+                for m, _, _ in METRICS} | {"n": len(v)} for k, v in groups.items()}
+
+
+def plot(rows: list[dict], sweeps: dict, timing: list[dict], out: Path) -> list[Path]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    agg = aggregate(rows)
+    algos = list(dict.fromkeys(r["algorithm"] for r in rows))
+    files = []
+    labels = {"devices": "number of devices M", "aps": "number of APs", "uavs": "number of UAVs U"}
+    for sweep, (_, values) in sweeps.items():
+        fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+        for ax, (metric, title, scale) in zip(axes, METRICS):
+            for a in algos:
+                xs = [v for v in values if (sweep, v, a) in agg]
+                mean = np.array([agg[(sweep, v, a)][metric][0] for v in xs]) * scale
+                std = np.array([agg[(sweep, v, a)][metric][1] for v in xs]) * scale
+                ax.plot(xs, mean, marker="o", label=a)
+                ax.fill_between(xs, mean - std, mean + std, alpha=0.15)
+            ax.set_xlabel(labels[sweep])
+            ax.set_title(title)
+            ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=8)
+        fig.tight_layout()
+        f = out / f"sweep_{sweep}.png"
+        fig.savefig(f, dpi=110)
+        plt.close(fig)
+        files.append(f)
+    if timing:
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for a in algos:
+            t = [r for r in timing if r["algorithm"] == a]
+            ax.plot([r["num_devices"] for r in t], [r["ms_per_slot"] for r in t], marker="o",
+                    label=a)
+        ax.set_xlabel("number of devices M")
+        ax.set_ylabel("execution time per slot (ms, median)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        f = out / "execution_time.png"
+        fig.savefig(f, dpi=110)
+        plt.close(fig)
+        files.append(f)
+    return files
+
+
+def markdown(rows, sweeps, timing, conv, meta) -> str:
+    agg = aggregate(rows)
+    algos = list(dict.fromkeys(r["algorithm"] for r in rows))
+    lines = [f"Command: `{meta['command']}`  ", f"Seeds: {meta['seeds']}; {meta['slots']} slots "
+             f"per run; wall time {meta['wall_s']:.0f} s on {meta['cores']} cores.", ""]
+    for metric, title, scale in METRICS:
+        for sweep, (key, values) in sweeps.items():
+            lines += [f"**{title} vs {key}** (mean ± std over seeds)", "",
+                      "| " + key + " | " + " | ".join(algos) + " |",
+                      "|---" * (len(algos) + 1) + "|"]
+            for v in values:
+                cells = []
+                for a in algos:
+                    if (sweep, v, a) in agg:
+                        m, s = agg[(sweep, v, a)][metric]
+                        cells.append(f"{m * scale:.2f} ± {s * scale:.2f}")
+                    else:
+                        cells.append("–")
+                lines.append(f"| {v} | " + " | ".join(cells) + " |")
+            lines.append("")
+    if timing:
+        ms = sorted({r["num_devices"] for r in timing})
+        lines += ["**Execution time per slot (ms, median; alternation of tau* and the policy)**",
+                  "", "| algorithm | " + " | ".join(f"M={m}" for m in ms) + " |",
+                  "|---" * (len(ms) + 1) + "|"]
+        for a in algos:
+            t = {r["num_devices"]: r["ms_per_slot"] for r in timing if r["algorithm"] == a}
+            lines.append(f"| {a} | " + " | ".join(f"{t.get(m, float('nan')):.2f}" for m in ms)
+                         + " |")
+        lines.append("")
+    if conv:
+        lines += ["**Convergence of the learned algorithms (from the model cards)**", "",
+                  "| model | algorithm | episodes to 95 % of plateau | seconds | training wall s |",
+                  "|---|---|---|---|---|"]
+        for c in conv:
+            lines.append(f"| {c['model']} | {c['algorithm']} | {c['episodes_to_convergence']} | "
+                         f"{c['seconds_to_convergence']} | {c['training_wall_s']} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def write_csv(rows: list[dict], path: Path) -> None:
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
+def through_graph_check(base: WpmecConfig, spec: str, slots: int, out: Path) -> dict:
+    """Run one point ALGORITHM:SWEEP=VALUE through the ROS 2 nodes and compare with headless."""
+    from .algorithms import make_algorithm
+    from .graph import Graph, RunOptions, free_domain_id
+    from .rollout import run_headless
+    from wpmec_sim.metrics import WALL_TIME_KEYS, summarize
+    try:
+        algorithm, point = spec.split(":")
+        sweep, value = point.split("=")
+        key = {**FULL}[sweep][0]
+    except (ValueError, KeyError):
+        raise SystemExit(f"--through-graph {spec!r}: expected ALGORITHM:SWEEP=VALUE with SWEEP "
+                         f"one of {', '.join(FULL)}, e.g. greedy:devices=40")
+    cfg = base.replace(**{key: int(value), "world.seed": SEED_BASE})
+    run_dir = out / f"graph_{algorithm}_{sweep}{value}"
+    opt = RunOptions(algorithm=algorithm, slots=slots, visualization=False,
+                     summary_path=str(run_dir / "summary.json"))
+    with Graph(cfg, opt, run_dir, free_domain_id()) as g:
+        g.start()
+        code = g.wait("simulator", timeout=60 + slots)
+    if code != 0:
+        raise SystemExit(f"--through-graph: the simulator failed:\n{g.log_tail('simulator')}")
+    graph = json.loads((run_dir / "summary.json").read_text())["per_slot"]
+    policy, side = make_algorithm(algorithm, cfg)
+    head = run_headless(cfg, policy, side, slots)[0]
+    skip = set(WALL_TIME_KEYS) | {"deadline_misses", "missed"}
+    diffs = sum(1 for g_, h in zip(graph, head) for k in g_ if k not in skip and g_[k] != h[k])
+    return {"point": spec, "slots": slots, "graph_efficiency": summarize(graph)["efficiency_mbit_per_j"],
+            "headless_efficiency": summarize(head)["efficiency_mbit_per_j"],
+            "differing_values": diffs, "agrees": diffs == 0}
+
+
+def cmd_experiments(args) -> int:
+    from tqdm import tqdm
+    from .algorithms import algorithm_names
+    base = load_config(args.config, args.overrides)
+    sweeps = QUICK if args.quick else FULL
+    seeds = args.seeds if args.seeds is not None else (2 if args.quick else 5)
+    slots = args.slots if args.slots is not None else (50 if args.quick else 300)
+    algorithms = args.algorithms or algorithm_names()
+    unknown = [a for a in algorithms if a not in algorithm_names()]
+    if unknown:
+        print(f"wpmec experiments: unknown algorithm {unknown[0]!r}; choose from "
+              f"{', '.join(algorithm_names())}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    if args.through_graph:
+        res = through_graph_check(base, args.through_graph, args.graph_slots, out)
+        print(json.dumps(res, indent=1))
+        return 0 if res["agrees"] else 1
+    bar = tqdm(total=0, unit="run", dynamic_ncols=True, disable=not sys.stderr.isatty())
+    rows = run_sweeps(base, algorithms, sweeps, seeds, slots, Path(args.cache or out / "cache"),
+                      args.workers, bar)
+    bar.close()
+    timing = time_per_slot(base, algorithms, sweeps["devices"][1], args.timing_slots)
+    conv = convergence(algorithms)
+    wall = time.perf_counter() - t0
+    write_csv(rows, out / "runs.csv")
+    write_csv(timing, out / "execution_time.csv")
+    files = plot(rows, sweeps, timing, out)
+    meta = {"command": "wpmec experiments " + " ".join(sys.argv[2:]) if sys.argv[1:2] ==
+            ["experiments"] else "wpmec experiments", "seeds": sorted({r["seed"] for r in rows}),
+            "slots": slots, "wall_s": wall, "cores": os.cpu_count()}
+    (out / "results.md").write_text(markdown(rows, sweeps, timing, conv, meta))
+    (out / "meta.json").write_text(json.dumps(meta | {"convergence": conv}, indent=1))
+    print(f"wpmec experiments: {len(rows)} runs, {wall:.0f} s; wrote {out / 'runs.csv'}, "
+          f"{out / 'results.md'}, " + ", ".join(str(f) for f in files))
+    return 0
+
+
+def add_experiments_parser(sub) -> None:
+    p = sub.add_parser("experiments", help="run the sweeps of model.md section 9",
+                       description=__doc__.split("\n\n")[0])
+    p.add_argument("--quick", action="store_true",
+                   help="small version: 2 values per sweep, 2 seeds, 50 slots (under 2 minutes)")
+    p.add_argument("--algorithms", nargs="+", metavar="NAME", help="default: all of them")
+    p.add_argument("--seeds", type=int, help="seeds per point (default 5; --quick 2)")
+    p.add_argument("--slots", type=int, help="slots per run (default 300; --quick 50)")
+    p.add_argument("--timing-slots", type=int, default=30,
+                   help="slots per execution-time measurement (default: %(default)s)")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                   help="parallel processes (default: the number of cores)")
+    p.add_argument("--out", default="runs/experiments", help="output folder (default: %(default)s)")
+    p.add_argument("--cache", help="cache folder (default: OUT/cache); finished runs are reused")
+    p.add_argument("--through-graph", metavar="ALG:SWEEP=VALUE",
+                   help="run one point through the ROS 2 nodes and check it agrees with headless")
+    p.add_argument("--graph-slots", type=int, default=50,
+                   help="slots for --through-graph (default: %(default)s)")
+    p.add_argument("--config", metavar="YAML", help="base scenario (default: model.md's)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a base-scenario parameter (repeatable)")
+    p.set_defaults(func=cmd_experiments)
