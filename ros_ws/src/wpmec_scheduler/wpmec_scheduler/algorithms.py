@@ -17,6 +17,10 @@ from .device_side import make_device_scheduler
 ALGORITHMS = {
     "greedy": ("mural", None),
     "random": ("mural", None),
+    # MURAL's trained UAV policy (distral/) with three device sides (model.md section 8)
+    "mural": ("mural", "mural-default"),
+    "nsd": ("nsd", "mural-default"),
+    "oo": ("oo", "mural-default"),
 }
 
 REPO_MODELS = Path(__file__).resolve().parents[4] / "models"
@@ -26,13 +30,35 @@ def algorithm_names() -> list[str]:
     return list(ALGORITHMS)
 
 
+def default_model_dir(cfg: WpmecConfig, default: str = "mural-default") -> Path:
+    """The committed model for the scenario's U: models/mural-default (U = 4) or mural-u<U>.
+
+    One model per U (distral/networks.py): the default directory when its card's U is the
+    scenario's, else models/mural-u<U> (which load_model then checks like any other).
+    """
+    import json
+    base = REPO_MODELS / default
+    try:
+        trained_u = json.loads((base / "card.json").read_text())["config"]["world"]["num_uavs"]
+    except (OSError, ValueError, KeyError, TypeError):
+        trained_u = None
+    if trained_u == cfg.world.num_uavs:
+        return base
+    return REPO_MODELS / f"mural-u{cfg.world.num_uavs}"
+
+
 def make_algorithm(name: str, cfg: WpmecConfig, model_dir: str | Path | None = None):
     """(policy, device_scheduler) for the algorithm ``name``."""
     if name not in ALGORITHMS:
         raise ValueError(f"algorithm {name!r}: expected one of {', '.join(ALGORITHMS)}")
-    side, _ = ALGORITHMS[name]
+    side, default = ALGORITHMS[name]
     if name == "greedy":
         policy = GreedyPolicy()
     elif name == "random":
         policy = RandomPolicy()
+    else:  # learned: MURAL's UAV policy, greedy in pi_u (distral/policy.py)
+        from .distral.model_io import load_model
+        from .distral.policy import MuralPolicy
+        agent, hp, _ = load_model(model_dir or default_model_dir(cfg, default), cfg)
+        policy = MuralPolicy(agent, hp, mode="greedy", name=name)
     return policy, make_device_scheduler(side)

@@ -1,0 +1,14 @@
+"""MURAL's UAV side: Distral multi-task soft Q-learning (model.md section 7), CleanRL style.
+
+One idea per file, read in this order:
+
+- ``config.py``       the hyperparameters (one validated dataclass, one line of doc per field)
+- ``observation.py``  the egocentric per-UAV observation, independent of M and of the AP count
+- ``networks.py``     the per-UAV soft Q networks (one ensemble) and the shared policy pi0
+- ``agent.py``        Distral's formulas (soft value, Boltzmann task policy), losses, targets
+- ``replay.py``       the replay buffer of joint transitions
+- ``policy.py``       ``MuralPolicy``: the trained networks as a ``UavPolicy``
+- ``model_io.py``     the model directory (weights.pt + card.json), loaded safely
+- ``evaluate.py``     MURAL vs random vs greedy on held-out seeds
+- ``train.py``        the training loop (Algorithms 1-2 on the batched env) and ``wpmec train``
+"""

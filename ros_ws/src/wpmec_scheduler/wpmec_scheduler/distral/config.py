@@ -1,0 +1,77 @@
+"""The hyperparameters of MURAL's Distral learner: one dataclass, validated like the scenario.
+
+Every knob of observation, networks, learning, training and evaluation lives here once, with a
+one-line doc and its allowed range (``wpmec_sim.config.param``), so ``validate``, ``from_dict``
+and ``describe`` (the ``wpmec train --help`` text) work on it exactly as on ``WpmecConfig``.
+The defaults of model.md section 7 / Table II: lambda = 0.5, mu = 5, gamma = 0.95, Adam lr 1e-3,
+batch 128. The scenario (M, U, APs, reward scale, penalty, seed) is ``WpmecConfig``'s business.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from wpmec_sim.config import ConfigError, param
+
+# Every UAV sees at most MAX_UAVS - 1 others (padded): the observation does not depend on U.
+MAX_UAVS_LIMIT = 64
+
+
+@dataclass(frozen=True)
+class DistralConfig:
+    """Hyperparameters of Distral multi-task soft Q-learning for the UAV side (model.md 7)."""
+    # -- Distral (Teh et al. 2017, eqs 3-5) ------------------------------------------------
+    lam: float = param(0.5, "lambda = c_KL / (c_KL + c_ent): exponent of pi0 in V_u and pi_u",
+                       ge=0, le=1)
+    mu: float = param(5.0, "mu = 1 / (c_KL + c_ent): inverse temperature of the task policies",
+                      gt=0, le=1e4)
+    gamma: float = param(0.95, "discount of the per-slot reward", ge=0, lt=1)
+    # -- networks ---------------------------------------------------------------------------
+    hidden: int = param(128, "units per hidden layer (Q networks and pi0)", ge=1, le=4096)
+    layers: int = param(2, "hidden layers per network", ge=1, le=8)
+    # -- observation (observation.py) -------------------------------------------------------
+    max_uavs: int = param(8, "largest U the observation has room for (others padded to "
+                          "max_uavs - 1)", ge=1, le=MAX_UAVS_LIMIT)
+    rings: int = param(6, "distance rings of the egocentric device grid (x 8 sectors)", ge=1,
+                       le=16)
+    ring_base: float = param(50.0, "outer radius of the first ring; each next ring doubles it",
+                             gt=0, unit="m")
+    # -- learning ---------------------------------------------------------------------------
+    lr: float = param(1e-3, "Adam learning rate (Q networks and pi0)", gt=0, le=1)
+    batch_size: int = param(128, "transitions per gradient step", ge=1, le=65536)
+    buffer_size: int = param(20000, "replay capacity in joint transitions (slots x envs)",
+                             ge=1, le=10_000_000)
+    learning_starts: int = param(2000, "joint transitions collected before the first update",
+                                 ge=1)
+    updates_per_slot: int = param(1, "gradient steps (Q_u then pi0) per batched slot", ge=1,
+                                  le=64)
+    target_tau: float = param(0.005, "Polyak rate of the target networks (1 = hard copy)",
+                              gt=0, le=1)
+    target_every: int = param(1, "gradient steps between target updates", ge=1)
+    grad_clip: float = param(10.0, "max global gradient norm per network group", gt=0)
+    # -- training ---------------------------------------------------------------------------
+    episodes: int = param(400, "training episodes in all (num_envs run in lockstep)", ge=1,
+                          le=10_000_000)
+    num_envs: int = param(8, "environments stepped in lockstep", ge=1, le=4096)
+    slots: int = param(100, "slots per episode", ge=1, le=100_000)
+    device_side: str = param("mural", "device scheduler during training (fallback: threshold "
+                             "alpha, tau = 0.5)", choices=("mural", "fallback"))
+    threads: int = param(1, "torch CPU threads (fixed so that runs are bit-for-bit repeatable)",
+                         ge=1, le=256)
+    validate_every: int = param(10, "iterations between greedy-policy checks on the validation "
+                                "seeds (0: never)", ge=0)
+    validate_seeds: int = param(2, "validation scenario seeds 900000, 900001, ... (neither "
+                                "training nor held-out)", ge=1, le=100)
+    # -- evaluation (evaluate.py) -----------------------------------------------------------
+    eval_seed: int = param(1000, "first held-out scenario seed (training seeds are >= 1e6)",
+                           ge=0, lt=1_000_000)
+    eval_seeds: int = param(5, "held-out scenario seeds evaluated after training", ge=0,
+                            le=1000)
+    eval_slots: int = param(100, "slots per held-out evaluation run", ge=1, le=100_000)
+
+    def _check(self, prefix: str) -> None:
+        if self.episodes % self.num_envs:
+            raise ConfigError(f"{prefix}episodes = {self.episodes!r}: must be a multiple of "
+                              f"{prefix}num_envs = {self.num_envs!r} (episodes run in lockstep)")
+        if self.batch_size > self.buffer_size:
+            raise ConfigError(f"{prefix}batch_size = {self.batch_size!r}: must not exceed "
+                              f"{prefix}buffer_size = {self.buffer_size!r}")

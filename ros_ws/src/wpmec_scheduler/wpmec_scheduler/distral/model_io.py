@@ -1,0 +1,141 @@
+"""The model directory: ``weights.pt`` (a state_dict) and ``card.json`` (what it is), loaded safely.
+
+A model directory holds
+
+- ``weights.pt``: ``DistralAgent.state_dict()`` written by ``torch.save``: tensors only;
+- ``card.json``: ``format`` (``wpmec-model/1``), ``algorithm`` (``mural``), the observation
+  encoding tag, the full scenario configuration, the hyperparameters, the seed, the training
+  wall time, episodes to convergence, the evaluation, library versions;
+- ``training_log.csv`` and ``training_curve.png`` (written by ``train.py``, not needed to load).
+
+``load_model`` reads the weights with ``torch.load(weights_only=True)``, which unpickles tensors
+and plain containers only and refuses anything else *before* running it, and refuses with one
+``ModelError`` line: a directory without a card, a card of another format or algorithm, weights
+that are missing, truncated, corrupt, a pickle that carries code or not a state_dict, and
+weights or a scenario that disagree with the card (another U, other network shapes).
+"""
+from __future__ import annotations
+
+import json
+import pickle
+import zipfile
+from pathlib import Path
+
+import torch
+
+from wpmec_sim.config import ConfigError, WpmecConfig, from_dict, validate
+
+from .agent import DistralAgent
+from .config import DistralConfig
+
+FORMAT = "wpmec-model/1"
+ALGORITHM = "mural"
+OBSERVATION = "egocentric-logpolar/1"
+WEIGHTS, CARD = "weights.pt", "card.json"
+
+
+class ModelError(ConfigError):
+    """A model directory that cannot be used: the message says which file and why, in one line.
+
+    A ``ConfigError`` (so a ``ValueError``): every ``wpmec`` command already reports those in one
+    line with exit status 2, ``wpmec run --algorithm mural --model DIR`` included.
+    """
+
+
+def save_model(out_dir: str | Path, agent: DistralAgent, card: dict) -> Path:
+    """Write ``weights.pt`` and ``card.json`` (format, algorithm and observation tags added)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.save(agent.state_dict(), out / WEIGHTS)
+    full = {"format": FORMAT, "algorithm": ALGORITHM, "observation": OBSERVATION, **card}
+    (out / CARD).write_text(json.dumps(full, indent=1, sort_keys=False) + "\n")
+    return out
+
+
+def read_card(model_dir: str | Path) -> dict:
+    """The card of a model directory, checked for this project's format and algorithm."""
+    d = Path(model_dir)
+    if not d.is_dir():
+        raise ModelError(f"{d}: no such model directory")
+    path = d / CARD
+    if not path.is_file():
+        raise ModelError(f"{d}: not a model directory (no {CARD}); train one with `wpmec train`")
+    try:
+        card = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ModelError(f"{path}: not a readable JSON model card ({exc})") from None
+    if not isinstance(card, dict) or card.get("format") != FORMAT:
+        got = card.get("format") if isinstance(card, dict) else type(card).__name__
+        raise ModelError(f"{path}: not a wpmec model card (format {got!r}, expected {FORMAT!r})")
+    if card.get("algorithm") != ALGORITHM:
+        raise ModelError(f"{path}: a model of algorithm {card.get('algorithm')!r}, expected "
+                         f"{ALGORITHM!r}")
+    if card.get("observation") != OBSERVATION:
+        raise ModelError(f"{path}: observation encoding {card.get('observation')!r}, this code "
+                         f"reads {OBSERVATION!r}")
+    return card
+
+
+def card_hyperparameters(card: dict, where: str = CARD) -> DistralConfig:
+    try:
+        hp = from_dict(DistralConfig, card.get("hyperparameters"))
+        validate(hp)
+    except (ConfigError, TypeError) as exc:
+        raise ModelError(f"{where}: bad hyperparameters ({exc})") from None
+    return hp
+
+
+def card_scenario(card: dict, where: str = CARD) -> WpmecConfig:
+    try:
+        cfg = from_dict(WpmecConfig, card.get("config"))
+        validate(cfg)
+    except (ConfigError, TypeError) as exc:
+        raise ModelError(f"{where}: bad scenario configuration ({exc})") from None
+    return cfg
+
+
+def load_weights(path: Path) -> dict:
+    """A state_dict of tensors, via ``torch.load(weights_only=True)``; ModelError otherwise."""
+    if not path.is_file():
+        raise ModelError(f"{path}: missing weights file")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ModelError(f"{path}: refused, not a plain tensor state_dict (it may carry code; "
+                         f"torch.load weights_only=True stopped before running it: {first})"
+                         ) from None
+    except (RuntimeError, EOFError, OSError, ValueError, zipfile.BadZipFile, KeyError,
+            AttributeError, ImportError, TypeError, IndexError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ModelError(f"{path}: corrupt or truncated weights file ({first})") from None
+    if not isinstance(state, dict) or not state or not all(
+            isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in state.items()):
+        raise ModelError(f"{path}: not a state_dict (expected a mapping of names to tensors, "
+                         f"got {type(state).__name__})")
+    return state
+
+
+def load_model(model_dir: str | Path, cfg: WpmecConfig | None = None):
+    """(agent, hyperparameters, card) of a model directory; ``cfg``: the scenario it must fit."""
+    d = Path(model_dir)
+    card = read_card(d)
+    where = str(d / CARD)
+    hp = card_hyperparameters(card, where)
+    trained = card_scenario(card, where)
+    num_uavs = trained.world.num_uavs
+    if cfg is not None and cfg.world.num_uavs != num_uavs:
+        raise ModelError(f"{d}: trained for U = {num_uavs} UAVs, the scenario has U = "
+                         f"{cfg.world.num_uavs} (one model per U: train one with "
+                         f"`wpmec train --uavs {cfg.world.num_uavs}`)")
+    state = load_weights(d / WEIGHTS)
+    agent = DistralAgent(num_uavs, hp)
+    try:
+        agent.load_state_dict(state, strict=True)
+    except RuntimeError as exc:
+        detail = " ".join(str(exc).split())
+        raise ModelError(f"{d / WEIGHTS}: weights do not fit the networks that {CARD} describes "
+                         f"(U = {num_uavs}, hidden = {hp.hidden}, layers = {hp.layers}): "
+                         f"{detail[:300]}") from None
+    agent.eval()
+    return agent, hp, card

@@ -1,0 +1,116 @@
+"""The egocentric observation of each UAV (model.md section 7), independent of M and of N_AP.
+
+For UAV u in environment n, one float32 vector of ``observation_size(hp)`` entries:
+
+1. own (6): x / side, y / side, energy / E_max, last beta, distance to the laser / side, and
+   energy / (10 slots of serving at loiter speed) clipped to 1, which resolves the low end of the
+   battery where (10c) starts to fail (a 6.6 J threshold is 1.6 % of E_max, hard to read from
+   energy / E_max alone);
+2. global (3): this round's tau, the fraction of type-1 devices (alpha* = 1) and the mean device
+   energy / E_m_max;
+3. the other UAVs (5 each, ``max_uavs - 1`` slots, nearest first, zeros after the last): relative
+   x and y / side, energy / E_max, last beta, and 1 (present);
+4. the devices on an egocentric log-polar grid: ``rings`` distance rings (outer radii ring_base,
+   2 ring_base, 4 ring_base, ..., the last one unbounded) x 8 sectors centred on the 8 headings
+   of the action table (east, north-east, ...), 3 channels per cell: the fraction of all devices
+   in the cell, their mean energy / E_m_max and their fraction of type-1 devices (0 when empty).
+
+Why this grid rather than an absolute 8 x 8 one: it is translation-invariant, so UAVs at
+different places see the same picture of the same neighbourhood and the shared pi0 can really be
+shared; its sectors line up with the move actions, so "devices to the north-east" and "fly
+north-east" are the same index; and its rings are logarithmic like the channel (2), whose gain
+changes with the relative, not the absolute, change of distance: fine near the UAV, coarse far
+away. What the grid loses, the area border and the laser, comes back through own x, y and the
+laser distance. Counts are fractions of M, so M can change; APs enter only through what they do
+to the devices (their energy and alpha*).
+
+Fully vectorised over the batch (N, U, M): one ``bincount`` builds every grid, no Python loop
+over devices or UAVs.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from wpmec_sim.config import WpmecConfig
+from wpmec_sim.physics import DeviceDecision, WorldState
+
+from .config import DistralConfig
+
+SECTORS = 8
+OWN_FEATURES = 6
+GLOBAL_FEATURES = 3
+OTHER_FEATURES = 5
+CELL_CHANNELS = 3
+
+
+def observation_size(hp: DistralConfig) -> int:
+    """Length of one UAV's observation vector."""
+    return (OWN_FEATURES + GLOBAL_FEATURES + OTHER_FEATURES * (hp.max_uavs - 1)
+            + CELL_CHANNELS * hp.rings * SECTORS)
+
+
+def ring_edges(hp: DistralConfig) -> np.ndarray:
+    """Inner radii of the rings: 0, base, 2 base, 4 base, ... (the last ring is unbounded)."""
+    return np.concatenate([[0.0], hp.ring_base * 2.0 ** np.arange(hp.rings - 1)])
+
+
+def encode(state: WorldState, devices: DeviceDecision, cfg: WpmecConfig,
+           hp: DistralConfig) -> np.ndarray:
+    """(N, U, observation_size) float32 observations of every UAV of every environment."""
+    n, u = state.uav_energy.shape
+    m = state.device_energy.shape[1]
+    if u > hp.max_uavs:
+        raise ValueError(f"U = {u} UAVs but the observation has room for max_uavs = "
+                         f"{hp.max_uavs}; train with a larger max_uavs")
+    side = cfg.world.area_side
+    e_max = cfg.uav.battery_capacity
+    uav_xy, uav_e = state.uav_xy, state.uav_energy
+    beta = state.uav_beta.astype(np.float64)
+    dev_e = state.device_energy / cfg.device.battery_capacity              # (N, M)
+    alpha = np.asarray(devices.alpha, dtype=np.float64)                    # (N, M)
+    tau = np.asarray(devices.tau, dtype=np.float64)                        # (N,)
+
+    # 1. own
+    lx, ly, _ = cfg.world.laser_position
+    laser_d = np.hypot(uav_xy[..., 0] - lx, uav_xy[..., 1] - ly) / side
+    p_cpu = cfg.uav.energy_coefficient * cfg.uav.cpu_frequency ** 3
+    v = cfg.uav.min_power_speed
+    serve_slot = cfg.world.slot_length * (cfg.uav.zeta1 * v ** 3 + cfg.uav.zeta2 / v + p_cpu)
+    own = np.stack([uav_xy[..., 0] / side, uav_xy[..., 1] / side, uav_e / e_max, beta, laser_d,
+                    np.minimum(uav_e / (10.0 * serve_slot), 1.0)], axis=-1)  # (N, U, 6)
+
+    # 2. global
+    glob = np.stack([tau, alpha.mean(axis=1), dev_e.mean(axis=1)], axis=-1)  # (N, 3)
+    glob = np.broadcast_to(glob[:, None, :], (n, u, GLOBAL_FEATURES))
+
+    # 3. the other UAVs, nearest first, padded to max_uavs - 1
+    rel = uav_xy[:, None, :, :] - uav_xy[:, :, None, :]                    # (N, U, U, 2): j - i
+    dist = np.hypot(rel[..., 0], rel[..., 1])
+    dist = np.where(np.eye(u, dtype=bool)[None], np.inf, dist)              # self last
+    order = np.argsort(dist, axis=-1, kind="stable")[..., : u - 1]          # (N, U, U-1)
+    take = lambda a: np.take_along_axis(a, order, axis=-1)                  # noqa: E731
+    e_j = np.broadcast_to(uav_e[:, None, :] / e_max, (n, u, u))
+    b_j = np.broadcast_to(beta[:, None, :], (n, u, u))
+    others = np.stack([take(rel[..., 0]) / side, take(rel[..., 1]) / side, take(e_j), take(b_j),
+                       np.ones((n, u, u - 1))], axis=-1)                    # (N, U, U-1, 5)
+    pad = np.zeros((n, u, hp.max_uavs - u, OTHER_FEATURES))
+    others = np.concatenate([others, pad], axis=2).reshape(n, u, -1)
+
+    # 4. the devices on the log-polar grid, one bincount for the whole batch
+    d = state.device_xy[:, None, :, :] - uav_xy[:, :, None, :]              # (N, U, M, 2)
+    r = np.hypot(d[..., 0], d[..., 1])
+    angle = np.arctan2(d[..., 1], d[..., 0])
+    sector = np.floor(angle / (2 * np.pi / SECTORS) + 0.5).astype(np.int64) % SECTORS
+    ring = np.searchsorted(ring_edges(hp), r, side="right") - 1             # 0 .. rings-1
+    cells = hp.rings * SECTORS
+    flat = (np.arange(n * u).reshape(n, u, 1) * cells + ring * SECTORS + sector).ravel()
+    size = n * u * cells
+    count = np.bincount(flat, minlength=size)
+    e_sum = np.bincount(flat, weights=np.broadcast_to(dev_e[:, None, :], (n, u, m)).ravel(),
+                        minlength=size)
+    a_sum = np.bincount(flat, weights=np.broadcast_to(alpha[:, None, :], (n, u, m)).ravel(),
+                        minlength=size)
+    safe = np.maximum(count, 1)
+    grid = np.stack([count / m, e_sum / safe, a_sum / safe], axis=-1).reshape(n, u, -1)
+
+    return np.concatenate([own, glob, others, grid], axis=-1).astype(np.float32)

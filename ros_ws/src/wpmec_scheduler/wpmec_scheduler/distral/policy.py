@@ -1,0 +1,64 @@
+"""``MuralPolicy``: the trained Distral networks as a ``UavPolicy`` (Algorithm 2, line 7).
+
+Each alternation round encodes the observations (with that round's tau) and evaluates every
+UAV's task policy pi_u = pi0^lambda exp(mu (Q_u - V_u)).
+
+- ``mode="sample"`` (training, Algorithm 1 line 7): a_u ~ pi_u by the Gumbel-max trick,
+  argmax_a (log pi_u(a|s) + g_a) with g ~ Gumbel(0, 1). The noise g is drawn once per slot (at
+  round 1) and reused by the later rounds, so each round is still an exact sample of pi_u of
+  that round's state, but the rounds of one slot only change their answer when tau moves the
+  policy, not because of fresh noise: Algorithm 2's convergence test keeps its meaning in
+  training too.
+- ``mode="greedy"`` (evaluation, the default): the mode argmax_a pi_u(a|s), deterministic.
+  Sampling serves exploration; at mu = 5 and rewards of a few units per slot pi_u is still broad,
+  and what the comparison asks is the policy's best action, not its exploration noise.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from wpmec_sim.config import WpmecConfig
+from wpmec_sim.physics import DeviceDecision, UavDecision, WorldState
+
+from ..actions import decode_actions
+from .agent import DistralAgent
+from .config import DistralConfig
+from .observation import encode
+
+MODES = ("greedy", "sample")
+
+
+class MuralPolicy:
+    """Implements ``wpmec_scheduler.policy.UavPolicy`` with a ``DistralAgent``."""
+
+    def __init__(self, agent: DistralAgent, hp: DistralConfig, mode: str = "greedy",
+                 name: str = "mural"):
+        if mode not in MODES:
+            raise ValueError(f"mode {mode!r}: expected one of {', '.join(MODES)}")
+        self.agent, self.hp, self.mode, self.name = agent, hp, mode, name
+        self.rng = np.random.default_rng(0)
+        self.noise: np.ndarray | None = None
+        self.last_obs: np.ndarray | None = None       # (N, U, D) of the latest round
+        self.last_actions: np.ndarray | None = None   # (N, U) action indices of the latest round
+
+    def reset(self, num_envs: int, seed: int | None = None) -> None:
+        self.rng = np.random.default_rng(0 if seed is None else seed)
+        self.noise = None
+
+    def act(self, state: WorldState, devices: DeviceDecision, cfg: WpmecConfig,
+            round_index: int = 1) -> UavDecision:
+        if state.uav_energy.shape[1] != self.agent.num_uavs:
+            raise ValueError(f"this MURAL model was trained for U = {self.agent.num_uavs} UAVs, "
+                             f"the scenario has U = {state.uav_energy.shape[1]}")
+        obs = encode(state, devices, cfg, self.hp)
+        with torch.no_grad():
+            logp = self.agent.log_policies(torch.from_numpy(obs)).numpy()
+        if self.mode == "sample":
+            if round_index == 1 or self.noise is None or self.noise.shape != logp.shape:
+                self.noise = self.rng.gumbel(size=logp.shape)
+            actions = np.argmax(logp + self.noise, axis=-1)
+        else:
+            actions = np.argmax(logp, axis=-1)
+        self.last_obs, self.last_actions = obs, actions
+        return decode_actions(actions, state)
