@@ -1,0 +1,40 @@
+"""`wpmec experiments --quick` runs every algorithm and writes its CSV, plots and table."""
+import csv
+import subprocess
+import sys
+
+from wpmec_scheduler.algorithms import algorithm_names
+
+
+def test_experiments_quick_writes_csv_plots_and_table(tmp_path):
+    out = tmp_path / "exp"
+    res = subprocess.run([sys.executable, "-m", "wpmec_scheduler.cli", "experiments", "--quick",
+                          "--out", str(out), "--timing-slots", "5"],
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    rows = list(csv.DictReader((out / "runs.csv").open()))
+    assert {r["algorithm"] for r in rows} == set(algorithm_names())
+    assert {r["sweep"] for r in rows} == {"devices", "aps", "uavs"}
+    for r in rows:
+        assert float(r["efficiency_mbit_per_j"]) > 0 and float(r["energy_per_slot_j"]) > 0
+    for name in ("sweep_devices.png", "sweep_aps.png", "sweep_uavs.png", "execution_time.png"):
+        assert (out / name).stat().st_size > 10_000
+    table = (out / "results.md").read_text()
+    assert "average efficiency (Mbit/J) vs world.num_devices" in table
+    # A second run reuses the cache: every run is found, none recomputed (files untouched).
+    cached = {f: f.stat().st_mtime_ns for f in (out / "cache").glob("*.json")}
+    # 4 distinct scenarios (the default point is shared by the three sweeps) x 2 seeds
+    assert len(cached) == 4 * 2 * len(algorithm_names())
+    res2 = subprocess.run([sys.executable, "-m", "wpmec_scheduler.cli", "experiments", "--quick",
+                           "--out", str(out), "--timing-slots", "5"],
+                          capture_output=True, text=True, timeout=600)
+    assert res2.returncode == 0
+    assert {f: f.stat().st_mtime_ns for f in (out / "cache").glob("*.json")} == cached
+    assert list(csv.DictReader((out / "runs.csv").open())) == rows
+
+
+def test_experiments_refuses_unknown_algorithm(tmp_path):
+    res = subprocess.run([sys.executable, "-m", "wpmec_scheduler.cli", "experiments", "--quick",
+                          "--algorithms", "nope", "--out", str(tmp_path)],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and "unknown algorithm 'nope'" in res.stderr
