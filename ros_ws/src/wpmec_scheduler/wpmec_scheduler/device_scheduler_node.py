@@ -40,6 +40,7 @@ class DeviceSchedulerNode(Node):
         self.slot = -1
         self.rounds_answered = 0
         t = T.topic(T.DEVICE_DECISION)
+        self.published = 0  # messages sent, logged at exit (recording tests compare)
         self.pub = self.create_publisher(t.msg_class, t.name, t.qos)
         for name, cb in ((T.STATE, self._on_state), (T.UAV_DECISION, self._on_uavs)):
             t = T.topic(name)
@@ -48,6 +49,7 @@ class DeviceSchedulerNode(Node):
     def _publish(self, decision, round_index):
         final = round_index >= self.cfg.scheduling.max_rounds
         self.pub.publish(devices_to_msg(decision, self.slot, round_index, final).to_msg(self.T))
+        self.published += 1
         self.rounds_answered = round_index
 
     def _on_state(self, msg):
@@ -70,6 +72,12 @@ class DeviceSchedulerNode(Node):
             self.guard.count(T.UAV_DECISION, "stale_slot" if m.slot != self.slot else "wrong_round")
             return
         self._publish(self.role.next_round(uav_from_msg(m)), m.round + 1)
+
+    def destroy_node(self):
+        # print, not the logger: the context may already be shut down after SIGINT
+        print(f"[{self.get_name()}] published {self.published} messages on {T.DEVICE_DECISION}",
+              flush=True)
+        super().destroy_node()
 
 
 def main(args=None):

@@ -14,7 +14,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from wpmec_sim.config import WpmecConfig, flatten
+from wpmec_sim.config import WpmecConfig, flatten, to_dict
 from wpmec_sim.ros_params import write_params_file
 
 
@@ -47,6 +47,8 @@ class RunOptions:
     visualization: bool = True
     record: bool = False
     bag_dir: str = ""
+    bag_chunk_size: int = 0   # recorder's MCAP chunk size; 0 = its default
+    record_topics: str = ""   # recorder's topics ('' = all of the run)
 
 
 def node_parameters(cfg: WpmecConfig, opt: RunOptions) -> dict[str, dict]:
@@ -56,13 +58,20 @@ def node_parameters(cfg: WpmecConfig, opt: RunOptions) -> dict[str, dict]:
         "simulator": {**scenario, "sim.rate": opt.rate, "sim.decision_timeout": opt.decision_timeout,
                       "sim.slots": opt.slots, "sim.summary_path": opt.summary_path,
                       "sim.visualization": opt.visualization,
-                      "sim.expect_nodes": 3 if opt.record else 2},
+                      "sim.expect_nodes": 3 if opt.record else 2,
+                      "sim.expect_recorders": 1 if opt.record else 0},
         "device_scheduler": {**scenario, "scheduler.device_side": opt.device_side},
         "policy": {**scenario, "policy.algorithm": opt.algorithm, "policy.model_dir": opt.model_dir},
     }
     if opt.record:
+        import yaml
         params["recorder"] = {"num_uavs": cfg.world.num_uavs, "bag_dir": opt.bag_dir,
-                              "algorithm": opt.algorithm}
+                              "algorithm": opt.algorithm, "device_side": opt.device_side,
+                              "scenario": yaml.safe_dump(to_dict(cfg), sort_keys=False)}
+        if opt.bag_chunk_size:
+            params["recorder"]["chunk_size"] = opt.bag_chunk_size
+        if opt.record_topics:
+            params["recorder"]["topics"] = opt.record_topics
     return params
 
 

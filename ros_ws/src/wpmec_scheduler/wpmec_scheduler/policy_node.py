@@ -49,6 +49,7 @@ class PolicyNode(Node):
         self.next_round = 1
         self.early = None
         t = T.topic(T.UAV_DECISION)
+        self.published = 0  # messages sent, logged at exit (recording tests compare)
         self.pub = self.create_publisher(t.msg_class, t.name, t.qos)
         for name, cb in ((T.STATE, self._on_state), (T.DEVICE_DECISION, self._on_devices)):
             t = T.topic(name)
@@ -87,7 +88,14 @@ class PolicyNode(Node):
     def _answer(self, m):
         uav, final = self.role.answer(devices_from_msg(m), m.round)
         self.pub.publish(uav_to_msg(uav, self.slot, m.round, final, self.cfg).to_msg(self.T))
+        self.published += 1
         self.next_round = m.round + 1
+
+    def destroy_node(self):
+        # print, not the logger: the context may already be shut down after SIGINT
+        print(f"[{self.get_name()}] published {self.published} messages on {T.UAV_DECISION}",
+              flush=True)
+        super().destroy_node()
 
 
 def main(args=None):

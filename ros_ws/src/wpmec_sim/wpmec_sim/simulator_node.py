@@ -11,12 +11,14 @@ from __future__ import annotations
 import json
 import sys
 import time
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import rclpy
 import rclpy.task
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -42,6 +44,9 @@ class SimulatorParams:
     slots: int = param(0, "slots to run, then exit; 0 = run until stopped", ge=0, le=10**9)
     expect_nodes: int = param(2, "subscribers of /wpmec/state to wait for before slot 0", ge=0,
                               le=100)
+    expect_recorders: int = param(0, "recorders (nodes named recorder or recorder_*) that must "
+                                  "subscribe to every topic of the run, and be matched, before "
+                                  "slot 0", ge=0, le=100)
     startup_timeout: float = param(30.0, "longest wait for those subscribers", ge=0, unit="s")
     summary_path: str = param("", "write the run summary and per-slot metrics here at exit")
     visualization: bool = param(True, "publish /wpmec/markers and /wpmec/path/uav_<u>")
@@ -61,10 +66,15 @@ class SimulatorNode(Node):
         self.guard = InputGuard(self.get_logger())
         self.slot_metrics: list[dict] = []
         self.done = rclpy.task.Future()
+        self.published: Counter[str] = Counter()  # messages per topic, for the summary
+        self._counted: dict[str, _CountingPublisher] = {}
 
         def pub(name):
             t = T.topic(name)
-            return self.create_publisher(t.msg_class, t.name, t.qos)
+            p = _CountingPublisher(self.create_publisher(t.msg_class, t.name, t.qos), t.name,
+                                   self.published)
+            self._counted[t.name] = p
+            return p
         self.state_pub = pub(T.STATE)
         self.metrics_pub = pub(T.METRICS)
         self.clock_pub = pub(T.CLOCK)
@@ -100,6 +110,7 @@ class SimulatorNode(Node):
         deciders = min(self.count_publishers(T.DEVICE_DECISION), self.count_publishers(T.UAV_DECISION))
         waited = time.monotonic() - self._startup_begin
         ready = have >= self.params.expect_nodes and (deciders >= 1 or not self.params.expect_nodes)
+        ready = ready and self._recorders_ready()
         if ready and self._settled is None:
             self._settled = time.monotonic()
         if waited < self.params.startup_timeout and (
@@ -112,6 +123,24 @@ class SimulatorNode(Node):
         self.running = True
         if self._pacer is None:
             self._begin_slot()
+
+    def _recorders_ready(self) -> bool:
+        """expect_recorders recorders subscribe to every topic of the run (this node's and the
+        decisions), and every subscription known on this node's topics is matched."""
+        n = self.params.expect_recorders
+        if not n:
+            return True
+        topics = list(self._counted) + [T.DEVICE_DECISION, T.UAV_DECISION]
+        for name in topics:
+            infos = self.get_subscriptions_info_by_topic(name)
+            recorders = {i.node_name for i in infos
+                         if i.node_name == T.RECORDER or i.node_name.startswith(T.RECORDER + "_")}
+            if len(recorders) < n:
+                return False
+            p = self._counted.get(name)
+            if p is not None and p.get_subscription_count() < len(infos):
+                return False
+        return True
 
     # -- the slot loop ------------------------------------------------------------------------
     def _on_pace(self):
@@ -183,14 +212,36 @@ class SimulatorNode(Node):
             p.publish(uav_path(np.array(self.paths[u][-500:]), stamp))
 
     # -- exit ------------------------------------------------------------------------------------
+    def flush(self, timeout: float = 5.0) -> None:
+        """Wait until every subscriber acknowledged what was published (a recorder included),
+        so that exiting loses nothing in flight."""
+        end = time.monotonic() + timeout
+        for p in self._counted.values():
+            p.wait_for_all_acked(Duration(seconds=max(0.0, end - time.monotonic())))
+
     def write_summary(self):
         if not self.params.summary_path:
             return
         path = Path(self.params.summary_path)
         path.parent.mkdir(parents=True, exist_ok=True)
         doc = {"mode": "graph", "config": to_dict(self.cfg), "summary": summarize(self.slot_metrics),
-               "dropped_messages": self.guard.summary(), "per_slot": self.slot_metrics}
+               "dropped_messages": self.guard.summary(), "published": dict(self.published),
+               "per_slot": self.slot_metrics}
         path.write_text(json.dumps(doc, indent=1))
+
+
+class _CountingPublisher:
+    """A publisher that counts what it publishes (into a shared Counter, by topic)."""
+
+    def __init__(self, publisher, topic: str, counter: Counter):
+        self._publisher, self._topic, self._counter = publisher, topic, counter
+
+    def publish(self, msg) -> None:
+        self._publisher.publish(msg)
+        self._counter[self._topic] += 1
+
+    def __getattr__(self, name):
+        return getattr(self._publisher, name)
 
 
 def main(args=None):
@@ -199,6 +250,8 @@ def main(args=None):
     try:
         node = SimulatorNode()
         rclpy.spin_until_future_complete(node, node.done)
+        if node.done.done():
+            node.flush()
     except ConfigError as exc:
         print(f"simulator: invalid parameter: {exc}", file=sys.stderr)
         sys.exit(2)

@@ -1,0 +1,213 @@
+"""``ros2 run wpmec_sim recorder``: record wpmec topics into a rosbag2 bag (MCAP), as
+``ros2 bag record`` would.
+
+It subscribes *raw* (the serialized CDR bytes, nothing is deserialized) to every topic it records,
+with the topic's QoS from the registry (``wpmec_msgs_py.topics``; history at least QOS_DEPTH),
+and writes each message with
+:class:`wpmec_sim.bag.BagWriter`: log time = receive time, publish time = the DDS source
+timestamp. A topic's bag entry (MCAP channel + metadata.yaml) is created when its first publisher
+is discovered or its first message arrives, with the offered QoS profiles and the type hash the
+publishers announce (``get_publishers_info_by_topic``), as rosbag2 stores them; a topic that never
+had a publisher is not in the bag. ``custom_data`` carries the run's scenario (YAML), algorithm
+and device side, for ``wpmec bag info|compare|whatif``.
+
+SIGINT / SIGTERM: the recorder keeps taking what has already arrived until nothing came for
+``drain_s``, then closes the bag (last chunk, summary, ``metadata.yaml``) and exits 0. After a
+SIGKILL, ``wpmec bag recover <bag_dir>`` gets back every completed chunk (``chunk_size``).
+
+    ros2 run wpmec_sim recorder --ros-args -p bag_dir:=runs/x/bag -p num_uavs:=4
+"""
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rclpy.signals import SignalHandlerOptions
+from wpmec_msgs_py import topics as T
+
+from .bag import BagError, BagWriter, qos_from_endpoints, type_hash
+from .config import ConfigError, param
+from .ros_params import declare_dataclass, read_dataclass
+
+__all__ = ['RecorderParams', 'RecorderNode', 'resolve_topics', 'reader_qos', 'main']
+
+
+@dataclass(frozen=True)
+class RecorderParams:
+    """The recorder node's parameters."""
+    bag_dir: str = param("", "bag directory to create (must not exist yet); '' = "
+                         "rosbag2_<date>-<time> in the working directory, as ros2 bag record")
+    topics: str = param("all", "'all' (every wpmec topic of a run with num_uavs UAVs) or a "
+                        "comma-separated list of wpmec topic names")
+    num_uavs: int = param(4, "UAVs of the run: 'all' includes /wpmec/path/uav_0..num_uavs-1",
+                          ge=0, le=64)
+    compression: str = param("zstd", "MCAP chunk compression", choices=("zstd", "lz4", "none"))
+    chunk_size: int = param(768 * 1024, "MCAP chunk size; a SIGKILL loses at most the chunk in "
+                            "progress", ge=512, le=2**30, unit="bytes")
+    fsync: bool = param(False, "fsync every completed chunk (survives a machine crash, slower)")
+    algorithm: str = param("", "the run's algorithm, stored in custom_data")
+    device_side: str = param("", "the run's device-side algorithm, stored in custom_data")
+    scenario: str = param("", "the run's scenario as YAML (wpmec config --show), stored in "
+                          "custom_data")
+    drain_s: float = param(0.3, "at SIGINT/SIGTERM, keep recording until nothing arrived for "
+                           "this long (bounded by 10x), then close", ge=0, le=60, unit="s")
+
+
+def resolve_topics(spec: str, num_uavs: int) -> list[T.Topic]:
+    """The registry entries a ``topics`` parameter names (ConfigError for an unknown name)."""
+    text = spec.strip()
+    if text in ("", "all"):
+        return T.all_topics(num_uavs)
+    out: list[T.Topic] = []
+    for name in (n.strip() for n in text.replace(" ", ",").split(",")):
+        if not name:
+            continue
+        try:
+            t = T.topic(name)
+        except KeyError:
+            known = ", ".join(x.name for x in T.all_topics(num_uavs))
+            raise ConfigError(f"topics: {name!r} is not a wpmec topic (known: {known})") from None
+        if t.name not in {x.name for x in out}:
+            out.append(t)
+    if not out:
+        raise ConfigError("topics: no topic given")
+    return out
+
+
+def reader_qos(t: T.Topic) -> QoSProfile:
+    """The registry's profile of the topic, with a history of at least QOS_DEPTH: the depth is
+    the reader's own (it does not enter matching), and a recorder must not overwrite samples
+    that a burst (e.g. a replay at --rate 0 of /clock, depth 10) queues faster than it takes them."""
+    q = t.qos
+    return QoSProfile(history=q.history, depth=max(q.depth, T.QOS_DEPTH),
+                      reliability=q.reliability, durability=q.durability, deadline=q.deadline,
+                      lifespan=q.lifespan, liveliness=q.liveliness,
+                      liveliness_lease_duration=q.liveliness_lease_duration,
+                      avoid_ros_namespace_conventions=q.avoid_ros_namespace_conventions)
+
+
+def default_bag_dir() -> str:
+    return time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
+
+
+class RecorderNode(Node):
+    def __init__(self):
+        super().__init__(T.RECORDER)
+        declare_dataclass(self, RecorderParams)
+        self.params: RecorderParams = read_dataclass(self, RecorderParams)
+        self.topics = resolve_topics(self.params.topics, self.params.num_uavs)
+        custom = {"recorder": "wpmec_sim.recorder_node"}
+        for key in ("algorithm", "device_side", "scenario"):
+            if getattr(self.params, key):
+                custom[key] = getattr(self.params, key)
+        bag_dir = self.params.bag_dir or default_bag_dir()
+        try:
+            self.writer = BagWriter(bag_dir, compression=self.params.compression,
+                                    chunk_size=self.params.chunk_size, custom_data=custom,
+                                    fsync=self.params.fsync)
+        except BagError as exc:
+            raise ConfigError(f"bag_dir: {exc}") from None
+        self.received = 0
+        self.last_receive = time.monotonic()
+        self._registered: set[str] = set()
+        self.subscriptions_by_topic = {}
+        for t in self.topics:
+            self.subscriptions_by_topic[t.name] = self.create_subscription(
+                t.msg_class, t.name, self._callback(t), reader_qos(t), raw=True)
+        self._discovery = self.create_timer(0.1, self._discover)
+        self.get_logger().info(f"recording {len(self.topics)} topics into {self.writer.bag_dir}")
+
+    # -- topics ---------------------------------------------------------------------------------
+    def _discover(self):
+        for t in self.topics:
+            if t.name not in self._registered and self.count_publishers(t.name):
+                self._register(t)
+
+    def _register(self, t: T.Topic) -> None:
+        infos = [i for i in self.get_publishers_info_by_topic(t.name)
+                 if i.topic_type == t.type_name]
+        if infos:
+            qos = qos_from_endpoints(infos)
+            try:
+                th = type_hash(infos[0].topic_type_hash)
+            except BagError:
+                th = type_hash(t.type_name)
+        else:  # a message came before discovery did: the registry's profile
+            qos, th = [t.offered_qos], type_hash(t.type_name)
+        self.writer.add_topic(t.name, t.type_name, qos, th)
+        self._registered.add(t.name)
+
+    def _callback(self, t: T.Topic):
+        name = t.name
+        write = self.writer.write
+
+        def on_message(data: bytes, info: dict) -> None:
+            now = time.time_ns()
+            if name not in self._registered:
+                self._register(t)
+            write(name, data, now, info.get("source_timestamp") or now)
+            self.received += 1
+            self.last_receive = time.monotonic()
+        return on_message
+
+    # -- closing --------------------------------------------------------------------------------
+    def close(self) -> None:
+        if not self.writer.closed:
+            self.writer.close()
+            counts = ", ".join(f"{n}: {v['count']}" for n, v in self.writer.topics.items())
+            self.get_logger().info(f"closed {self.writer.bag_dir}: "
+                                   f"{self.writer.message_count} messages ({counts})")
+
+
+def main(args=None):
+    # Our own SIGINT/SIGTERM handling: rclpy's would shut the context down at once, and what has
+    # arrived but not been taken yet would be lost; here the recorder drains, then closes.
+    stop = {"signal": None}
+
+    def on_signal(signum, _frame):
+        stop["signal"] = signum
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    code = 0
+    try:
+        node = RecorderNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while stop["signal"] is None and rclpy.ok():
+            executor.spin_once(timeout_sec=0.05)
+        drain, stopped = node.params.drain_s, time.monotonic()
+        end = stopped + 10 * drain
+        while time.monotonic() < end and \
+                time.monotonic() - max(stopped, node.last_receive) < drain:
+            executor.spin_once(timeout_sec=min(0.02, drain))
+    except ConfigError as exc:
+        print(f"recorder: invalid parameter: {exc}", file=sys.stderr)
+        code = 2
+    except BagError as exc:
+        print(f"recorder: {exc}", file=sys.stderr)
+        code = 1
+    finally:
+        if node is not None:
+            try:
+                node.close()
+            except BagError as exc:
+                print(f"recorder: closing the bag failed: {exc}", file=sys.stderr)
+                code = 1
+            node.destroy_node()
+        rclpy.try_shutdown()
+    if code:
+        sys.exit(code)
+
+
+if __name__ == "__main__":
+    main()
