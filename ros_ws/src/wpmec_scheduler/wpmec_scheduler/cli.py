@@ -124,6 +124,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .distral.train import add_train_parser
     add_train_parser(sub)
+    from .bag_cli import add_bag_parser
+    add_bag_parser(sub)
     return p
 
 

@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import json
+import shutil
+import signal
 import sys
 import time
 from pathlib import Path
@@ -50,11 +52,40 @@ def _follow_metrics(domain_id: int, total: int, graph: Graph, bar) -> None:
         rclpy.try_shutdown(context=ctx)
 
 
+def _fresh_bag_dir(bag_dir: Path) -> None:
+    """Make way for this run's bag: a previous run of the same name is replaced (as its
+    summary.json is); anything that is not a bag is left alone and refused."""
+    if not bag_dir.exists():
+        return
+    if bag_dir.is_dir() and all(p.name == "metadata.yaml" or ".mcap" in p.name
+                                or p.name.startswith(".") for p in bag_dir.iterdir()):
+        shutil.rmtree(bag_dir)
+        return
+    raise SystemExit(f"wpmec run: {bag_dir} exists and is not a bag; move it away or use "
+                     f"--no-record")
+
+
+def _stop_recorder(graph: Graph, bag_dir: Path) -> str | None:
+    """SIGINT the recorder (it drains, closes the bag, exits); an error text or None."""
+    graph.kill("recorder", signal.SIGINT)
+    code = graph.procs["recorder"].returncode
+    if code != 0:
+        return f"the recorder exited with code {code}:\n{graph.log_tail('recorder')}"
+    if not (bag_dir / "metadata.yaml").is_file():
+        return f"the recorder did not close {bag_dir}"
+    return None
+
+
 def run_graph(args, cfg, run_dir: Path) -> int:
     from .cli import _progress
+    record = not getattr(args, "no_record", False)
+    bag_dir = run_dir / "bag"
+    if record:
+        _fresh_bag_dir(bag_dir)
     opt = RunOptions(algorithm=args.algorithm, model_dir=args.model or "", rate=args.rate,
                      decision_timeout=args.deadline, slots=args.slots,
-                     summary_path=str(run_dir / "summary.json"), visualization=not args.no_viz)
+                     summary_path=str(run_dir / "summary.json"), visualization=not args.no_viz,
+                     record=record, bag_dir=str(bag_dir))
     domain = free_domain_id()
     bar = _progress(args.slots, "slots")
     t0 = time.perf_counter()
@@ -64,11 +95,15 @@ def run_graph(args, cfg, run_dir: Path) -> int:
         graph.wait("simulator", timeout=30)
         bar.close()
         failed = graph.failed()
+        record_error = _stop_recorder(graph, bag_dir) if record and not failed else None
     wall = time.perf_counter() - t0
     if failed:
         for name, code in failed.items():
             print(f"wpmec run: node {name} exited with code {code}:\n{graph.log_tail(name)}",
                   file=sys.stderr)
+        return 1
+    if record_error:
+        print(f"wpmec run: {record_error}", file=sys.stderr)
         return 1
     doc = json.loads((run_dir / "summary.json").read_text())
     doc.update({"algorithm": args.algorithm, "slots": args.slots, "wall_time_s": wall,
@@ -80,4 +115,6 @@ def run_graph(args, cfg, run_dir: Path) -> int:
                          f"(ROS_DOMAIN_ID {domain}, {wall:.1f} s, "
                          f"{args.slots / wall:.0f} slots/s)"))
     print(f"  written                    {run_dir / 'summary.json'}")
+    if record:
+        print(f"  recorded                   {bag_dir} (wpmec bag info {bag_dir})")
     return 0
