@@ -27,16 +27,20 @@ FALLBACK_TAU = 0.5
 
 def fallback_device_schedule(state: WorldState, plan: SlotPlan, cfg: WpmecConfig) -> DeviceDecision:
     """Threshold alpha* (13) and tau = 0.5: what the simulator applies when no schedule comes."""
-    return DeviceDecision(alpha=threshold_alpha(state.device_energy, cfg),
-                          tau=np.full(state.num_envs, FALLBACK_TAU))
+    tau = np.empty(state.num_envs)
+    tau.fill(FALLBACK_TAU)   # np.full, without its Python-level overhead
+    return DeviceDecision(alpha=threshold_alpha(state.device_energy, cfg), tau=tau)
 
 
 def own_state_observation(state: WorldState, cfg: WpmecConfig) -> np.ndarray:
     """Minimal per-UAV observation (N, U, 4): own x, y, energy (normalised) and last beta."""
     side = cfg.world.area_side
-    return np.concatenate([state.uav_xy / side,
-                           (state.uav_energy / cfg.uav.battery_capacity)[..., None],
-                           state.uav_beta[..., None].astype(float)], axis=-1)
+    obs = np.empty(state.uav_energy.shape + (4,))
+    obs[..., :2] = state.uav_xy
+    obs[..., 2] = state.uav_energy
+    obs[..., 3] = state.uav_beta
+    obs /= np.array([side, side, cfg.uav.battery_capacity, 1.0])   # one division for all four
+    return obs
 
 
 def loiter_decision(state: WorldState) -> UavDecision:
@@ -97,10 +101,10 @@ class WpmecEnv:
         self.state, record = apply_slot(self.state, plan, devices, self.config, self.rngs)
         self.last_plan, self.last_devices, self.last_record = plan, devices, record
         rewards = self.rewards(record)
-        n = self.num_envs
+        shape = (len(self.agents), self.num_envs)   # one row (its own memory) per agent
         done = self.max_slots is not None and self.state.slot >= self.max_slots
-        terminations = {a: np.zeros(n, dtype=bool) for a in self.agents}
-        truncations = {a: np.full(n, done) for a in self.agents}
+        terminations = dict(zip(self.agents, np.zeros(shape, dtype=bool)))
+        truncations = dict(zip(self.agents, (np.ones if done else np.zeros)(shape, dtype=bool)))
         infos = {a: {"record": record} for a in self.agents}
         return self._observations(), rewards, terminations, truncations, infos
 
@@ -113,8 +117,10 @@ class WpmecEnv:
         """(19)-(20): the shared per-slot efficiency in reward units minus each UAV's penalty."""
         r = self.config.reward
         shared = record.efficiency / r.efficiency_scale
-        return {a: shared - r.violation_penalty * record.uav_violation[:, u]
-                for u, a in enumerate(self.possible_agents)}
+        # All agents at once, agent-major so that each agent's row is contiguous.
+        penalty = r.violation_penalty * record.uav_violation.T
+        per_agent = np.subtract(shared, penalty, out=np.empty(penalty.shape))
+        return dict(zip(self.possible_agents, per_agent))
 
     def uav_decision(self, actions) -> UavDecision:
         if isinstance(actions, UavDecision):
@@ -132,4 +138,4 @@ class WpmecEnv:
 
     def _observations(self):
         obs = self.observation(self.state, self.config)
-        return {a: obs[:, u] for u, a in enumerate(self.possible_agents)}
+        return dict(zip(self.possible_agents, obs.swapaxes(0, 1)))   # obs[:, u] per agent

@@ -17,9 +17,17 @@ import numpy as np
 
 from .config import WpmecConfig
 
-# Device headings on the street grid: +x, +y, -x, -y (left turn = +1 mod 4).
-_HEADING_X = np.array([1.0, 0.0, -1.0, 0.0])
-_HEADING_Y = np.array([0.0, 1.0, 0.0, -1.0])
+# Device headings on the street grid: +x, +y, -x, -y (left turn = +1 mod 4), as lookup tables
+# indexed by heading (one fancy index instead of a chain of np.where on `heading`).
+_HEADING_XY = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])  # unit step
+_HEADING_AXIS = np.array([0, 1, 0, 1])                                      # coordinate it walks
+_HEADING_ALONG_X = _HEADING_AXIS == 0
+_HEADING_SIGN = np.array([1.0, 1.0, -1.0, -1.0])                            # direction on it
+_ALLOWED_BITS = np.array([1, 2, 4, 8])  # bit d of a code: heading d stays inside the area
+
+# Phase k of a slot is run by offloading devices with alpha == _PHASE_OFFLOADER[k]: type-1
+# devices (alpha = 1) offload in phase 1, type-2 devices (alpha = 0) in phase 2.
+_PHASE_OFFLOADER = np.array([1, 0], dtype=np.int8)[:, None, None]
 
 
 @dataclass
@@ -121,117 +129,238 @@ class SlotRecord:
 
 
 # --------------------------------------------------------------------------------------------
+# Per-configuration constants
+# --------------------------------------------------------------------------------------------
+# A note on speed. With tens of devices every array here is tiny, so a step costs what its
+# numpy calls cost, not their arithmetic. The hot path is therefore written to make few calls
+# and cheap ones: constants are cached per configuration as 0-d float64 arrays (a Python float
+# operand is converted on every call), operands have the same shape and dtype where that can
+# be arranged (broadcasting and casting leave numpy's fast path), and per-phase or per-quantity
+# arrays are stacked so that one call serves several. Every rewrite keeps the floating-point
+# operations and their order, so the results are bit-for-bit those of the plain formulas for
+# every finite input with 0/1 decisions (alpha, beta), the documented domain.
+
+def _c(value) -> np.ndarray:
+    """A constant as a 0-d float64 array."""
+    return np.array(value, dtype=float)
+
+
+_ZERO, _ONE = _c(0.0), _c(1.0)
+
+
+class _Derived:
+    """The constants and small tables the hot path derives from a configuration, computed once.
+
+    Each is computed with exactly the expression the formulas evaluate on each call, so caching
+    changes no bit. Configurations are frozen dataclasses: an entry never goes stale.
+    """
+
+    def __init__(self, cfg: WpmecConfig):
+        w, ch, dev, uav = cfg.world, cfg.channel, cfg.device, cfg.uav
+        T = w.slot_length
+        self.slot_length = _c(T)
+        self.area_side = _c(w.area_side)
+        self.altitude2 = _c(w.uav_altitude ** 2)
+        self.reference_gain = _c(ch.reference_gain)
+        self.bandwidth = _c(ch.bandwidth)
+        self.tx_power = _c(dev.tx_power)
+        self.noise_power = _c(ch.noise_power)
+        self.ap_gain = _c(ch.ap_gain)
+        lx, ly, lz = w.laser_position
+        dz = w.uav_altitude - lz
+        self.laser_xy = np.array([lx, ly])
+        self.laser_dz2 = _c(dz * dz)
+        self.laser_g_theta = _c(ch.laser_aperture * ch.laser_optical_efficiency)
+        self.laser_neg_attenuation = _c(-ch.laser_attenuation)
+        self.laser_beam_size = _c(ch.laser_beam_size)
+        self.laser_divergence = _c(ch.laser_divergence)
+        self.zeta1, self.zeta2 = _c(uav.zeta1), _c(uav.zeta2)
+        self.reach = _c(uav.max_speed * T)
+        self.loiter_speed = _c(uav.min_power_speed)
+        p_cpu = uav.energy_coefficient * uav.cpu_frequency ** 3
+        self.uav_cpu_power = _c(p_cpu)
+        self.uav_cpu_energy = _c(T * p_cpu)                 # beta * T * p_cpu for beta = 1
+        self.uav_capacity = _c(uav.battery_capacity)
+        # (1 - beta) * eps_u * P1 * T for a charging UAV (beta = 0).
+        self.laser_energy = _c(uav.laser_efficiency * ch.laser_power * T)
+        self.device_capacity = _c(dev.battery_capacity)
+        p_loc = dev.energy_coefficient * dev.cpu_frequency ** 3
+        self.device_cpu_power = {True: _c(p_loc), False: _ZERO}                # by `local`
+        self.device_cpu_rate = {True: _c(dev.cpu_frequency / dev.cycles_per_bit), False: _ZERO}
+        self.harvest_coefficient = _c(dev.harvest_efficiency * ch.ap_power)
+        # Theta_s of (13), with and without local computing.
+        self.alpha_threshold = {
+            local: _c(((p_loc if local else 0.0) + dev.tx_power) * T) for local in (True, False)}
+        # Mobility.
+        self.speed_min = _c(dev.speed_min)
+        self.speed_span = _c(dev.speed_max - dev.speed_min)
+        self.street_spacing = _c(w.street_spacing)
+        self.signed_spacing = _HEADING_SIGN * w.street_spacing
+        self.inner_side = _c(w.area_side - 1e-9)     # an intersection on the far border is at or
+        self.turn_thresholds, self.turn_heading = _turn_tables(dev.p_straight)   # beyond this
+
+
+_DERIVED: dict[int, tuple[WpmecConfig, _Derived]] = {}
+
+
+def _derived(cfg: WpmecConfig) -> _Derived:
+    """The cached ``_Derived`` of ``cfg``, keyed by identity (hashing a nested config on every
+    call would cost more than it saves); the entry holds ``cfg``, so its id stays unique."""
+    hit = _DERIVED.get(id(cfg))
+    if hit is None or hit[0] is not cfg:
+        if len(_DERIVED) >= 64:   # sweeps make many configs; keep the cache small
+            _DERIVED.clear()
+        hit = _DERIVED[id(cfg)] = (cfg, _Derived(cfg))
+    return hit[1]
+
+
+def _turn_tables(p_straight: float):
+    """The turn rule at an intersection for every (arrival heading h, open headings) pair.
+
+    Indexed by ``code = 16 h + open bits`` (bit d set: heading d stays inside the area).
+    Returns the cumulative probability thresholds of (straight, left), shape (2, 64), and the
+    heading taken by a uniform draw that passes 0, 1 or 2 of them, flat at ``3 code + passed``
+    (back, (h + 2) % 4, when no other way is open). The per-device formula itself computes the
+    thresholds, run once over the 64 codes, so they are bit-for-bit those a per-device
+    evaluation gives.
+    """
+    h = np.repeat(np.arange(4), 16)
+    allowed = ((np.arange(64)[:, None] >> np.arange(4)) & 1).astype(bool)
+    cand = np.stack([h, (h + 1) % 4, (h + 3) % 4], axis=-1)    # straight, left, right
+    ok = np.take_along_axis(allowed, cand, axis=-1)
+    ps = p_straight
+    w = ok * np.array([ps, (1 - ps) / 2, (1 - ps) / 2])
+    none = w.sum(axis=-1) == 0      # e.g. p_straight = 1 and straight leads out: along the border
+    w = np.where(none[..., None], ok * np.array([0.0, 1.0, 1.0]), w)
+    total = w.sum(axis=-1)
+    cum = np.cumsum(w, axis=-1) / np.where(total > 0, total, 1.0)[..., None]
+    heading = np.where(total[:, None] > 0, cand, ((h + 2) % 4)[:, None])
+    return np.ascontiguousarray(cum[:, :2].T), heading.astype(np.int8).ravel()
+
+
+# --------------------------------------------------------------------------------------------
 # Channels and powers (model.md sections 2-4)
 # --------------------------------------------------------------------------------------------
 
+def _gain_by_uav(uav_xy, device_xy, cfg):
+    """h_mu of (2) laid out (U, N, M): one contiguous (N, M) block per UAV, so that the
+    broadcasts run along rows of devices and the scan over UAVs is over whole blocks."""
+    k = _derived(cfg)
+    dx = device_xy[..., 0] - uav_xy[..., 0].T[:, :, None]
+    dy = device_xy[..., 1] - uav_xy[..., 1].T[:, :, None]
+    d2 = np.multiply(dx, dx, out=dx)   # in place: this tensor is the big one
+    d2 += np.multiply(dy, dy, out=dy)
+    d2 += k.altitude2
+    return np.divide(k.reference_gain, d2, out=d2)
+
+
 def uav_device_gain(uav_xy, device_xy, cfg: WpmecConfig):
     """h_mu = xi0 / (H^2 + ||q_u - q_m||^2) (2), shape (N, M, U)."""
-    d = device_xy[:, :, None, :] - uav_xy[:, None, :, :]
-    d2 = d[..., 0] ** 2 + d[..., 1] ** 2
-    return cfg.channel.reference_gain / (cfg.world.uav_altitude ** 2 + d2)
+    return np.ascontiguousarray(_gain_by_uav(uav_xy, device_xy, cfg).transpose(1, 2, 0))
 
 
 def uplink_rate(gain, cfg: WpmecConfig):
     """R = B log2(1 + P_m h / delta^2)."""
-    ch = cfg.channel
-    return ch.bandwidth * np.log2(1.0 + cfg.device.tx_power * gain / ch.noise_power)
+    k = _derived(cfg)
+    return k.bandwidth * np.log2(_ONE + k.tx_power * gain / k.noise_power)
 
 
 def ap_gain(device_xy, ap_xyz, cfg: WpmecConfig):
     """hhat_m = sum_n g0 d_mn^-kappa over the APs, with d the 3-D distance (3); shape (N, M)."""
-    dx = device_xy[:, :, None, 0] - ap_xyz[:, None, :, 0]
-    dy = device_xy[:, :, None, 1] - ap_xyz[:, None, :, 1]
-    d2 = dx * dx + dy * dy + ap_xyz[:, None, :, 2] ** 2
+    # The terms are computed laid out (N, N_AP, M), a contiguous row of devices per AP (cheap
+    # broadcasts), and summed laid out (N, M, N_AP), as the formula reads: the sum over a
+    # trailing axis is the one whose order (numpy's pairwise summation) the results depend on.
+    dx = device_xy[:, None, :, 0] - ap_xyz[:, :, 0, None]
+    dy = device_xy[:, None, :, 1] - ap_xyz[:, :, 1, None]
+    d2 = np.multiply(dx, dx, out=dx)
+    d2 += np.multiply(dy, dy, out=dy)
+    d2 += ap_xyz[:, :, 2, None] ** 2
     kappa = cfg.channel.ap_path_loss_exponent
-    per_ap = d2 ** (-0.5 * kappa) if kappa != 2.0 else 1.0 / d2
-    return cfg.channel.ap_gain * per_ap.sum(axis=2)
+    per_ap = d2 ** (-0.5 * kappa) if kappa != 2.0 else np.divide(_ONE, d2, out=d2)
+    return _derived(cfg).ap_gain * np.add.reduce(per_ap.transpose(0, 2, 1).copy(), axis=2)
 
 
 def laser_gain(uav_xy, cfg: WpmecConfig):
     """g_ua = G theta exp(-phi d) / (F + nu d)^2 (6), d the 3-D distance to the emitter."""
-    ch = cfg.channel
-    lx, ly, lz = cfg.world.laser_position
-    dz = cfg.world.uav_altitude - lz
-    d = np.sqrt((uav_xy[..., 0] - lx) ** 2 + (uav_xy[..., 1] - ly) ** 2 + dz * dz)
-    return (ch.laser_aperture * ch.laser_optical_efficiency * np.exp(-ch.laser_attenuation * d)
-            / (ch.laser_beam_size + ch.laser_divergence * d) ** 2)
+    k = _derived(cfg)
+    dxy = uav_xy - k.laser_xy
+    d = np.sqrt(np.add.reduce(dxy * dxy, axis=-1) + k.laser_dz2)   # (dx^2 + dy^2) + dz^2
+    return (k.laser_g_theta * np.exp(k.laser_neg_attenuation * d)
+            / (k.laser_beam_size + k.laser_divergence * d) ** 2)
 
 
 def flight_power(airspeed, cfg: WpmecConfig):
     """P_f(v) = zeta1 v^3 + zeta2 / v (7)."""
-    return cfg.uav.zeta1 * airspeed ** 3 + cfg.uav.zeta2 / airspeed
+    k = _derived(cfg)
+    return k.zeta1 * airspeed ** 3 + k.zeta2 / airspeed
 
 
 def airspeed_of(displacement, cfg: WpmecConfig):
     """A fixed wing cannot hover: v = max(||dq|| / T, v*) (model.md section 4)."""
-    return np.maximum(displacement / cfg.world.slot_length, cfg.uav.min_power_speed)
+    k = _derived(cfg)
+    return np.maximum(displacement / k.slot_length, k.loiter_speed)
 
 
 def clamp_waypoints(uav_xy, waypoint, cfg: WpmecConfig):
     """Clamp waypoints to the area, then the displacement to max_speed * T."""
-    side = cfg.world.area_side
-    target = np.clip(waypoint, 0.0, side)
-    delta = target - uav_xy
-    dist = np.sqrt(delta[..., 0] ** 2 + delta[..., 1] ** 2)
-    reach = cfg.uav.max_speed * cfg.world.slot_length
-    scale = np.where(dist > reach, reach / np.maximum(dist, 1e-300), 1.0)
+    k = _derived(cfg)
+    delta = _clip_to_area(np.array(waypoint, dtype=float), k.area_side) - uav_xy
+    dist = np.sqrt(np.add.reduce(delta * delta, axis=-1))          # dx^2 + dy^2
+    # reach / max(dist, reach) is reach / dist beyond the reach and exactly 1.0 within it.
+    scale = k.reach / np.maximum(dist, k.reach)
     new_xy = uav_xy + delta * scale[..., None]
-    return np.clip(new_xy, 0.0, side), np.minimum(dist, reach)
+    return _clip_to_area(new_xy, k.area_side), np.minimum(dist, k.reach)
 
 
-def _best_type1(gain, beta):
-    """Index of the best type-1 UAV per device (-1 where none serves) and its gain."""
-    serving = beta.astype(bool)[:, None, :]
-    masked = np.where(serving, gain, -1.0)
-    target = masked.argmax(axis=2)
-    best = np.take_along_axis(masked, target[..., None], axis=2)[..., 0]
-    has = best >= 0.0
-    return np.where(has, target, -1), np.where(has, best, 0.0)
+def _clip_to_area(xy, side):
+    """np.clip(xy, 0, side) in place, as two plain ufunc calls (np.clip's Python wrapper
+    costs more than the clipping); equal to it for every value but a negative zero, which no
+    position ever is."""
+    np.maximum(xy, _ZERO, out=xy)
+    return np.minimum(xy, side, out=xy)
 
 
 def plan_slot(state: WorldState, decision: UavDecision, cfg: WpmecConfig) -> SlotPlan:
     """Fly the UAVs to their (clamped) waypoints and compute the slot's channels and powers."""
+    k = _derived(cfg)
     beta = np.asarray(decision.beta, dtype=np.int8)
-    uav_xy, dist = clamp_waypoints(state.uav_xy, np.asarray(decision.waypoint, dtype=float), cfg)
+    uav_xy, dist = clamp_waypoints(state.uav_xy, decision.waypoint, cfg)
     speed = airspeed_of(dist, cfg)
     p_fly = flight_power(speed, cfg)
-    p_cpu = cfg.uav.energy_coefficient * cfg.uav.cpu_frequency ** 3
-    uav_power = (p_fly + beta * p_cpu).sum(axis=1)
+    uav_power = np.add.reduce(p_fly + beta.astype(float) * k.uav_cpu_power, axis=1)
     rate, target, tx = _device_links(state.device_xy, uav_xy, beta, cfg)
-    dev = cfg.device
-    harvest = dev.harvest_efficiency * cfg.channel.ap_power * state.ap_gain
+    harvest = k.harvest_coefficient * state.ap_gain
     return SlotPlan(uav_xy=uav_xy, airspeed=speed, flight_power=p_fly, beta=beta,
                     uav_power=uav_power, rate=rate, target=target, tx_power=tx,
                     harvest_power=harvest)
 
 
 def _device_links(device_xy, uav_xy, beta, cfg):
-    gain = uav_device_gain(uav_xy, device_xy, cfg)
-    target, best = _best_type1(gain, beta)
-    has = target >= 0
-    rate = np.where(has, uplink_rate(best, cfg), 0.0)
-    tx = np.where(has, cfg.device.tx_power, 0.0)
+    """Each device's best type-1 UAV: rate, target (-1 without one) and transmit power."""
+    shape = device_xy.shape[:2]
+    if not np.count_nonzero(beta):   # no UAV serves anywhere: no links (rate log2(1 + 0) = 0)
+        target = np.empty(shape, dtype=np.intp)
+        target.fill(-1)
+        return np.zeros(shape), target, np.zeros(shape)
+    gain = _gain_by_uav(uav_xy, device_xy, cfg)      # (U, N, M)
+    # Charging UAVs do not serve: mask them below every real gain (gains are > 0).
+    np.copyto(gain, -1.0, where=(beta == 0).T[:, :, None])
+    # Running maximum over the UAVs, in place: its last block is the best gain, and the first
+    # UAV that attains it (argmax's tie rule) is the number of UAVs before the running max does.
+    for u in range(1, gain.shape[0]):
+        np.maximum(gain[u - 1], gain[u], out=gain[u])
+    best = gain[-1]
+    target = np.add.reduce(gain < best, axis=0, dtype=np.intp)
+    has = best >= _ZERO
+    target = np.where(has, target, -1)
+    rate = uplink_rate(np.maximum(best, _ZERO), cfg)   # best is -1 where no UAV serves
+    tx = np.where(has, _derived(cfg).tx_power, _ZERO)
     return rate, target, tx
 
 
 # --------------------------------------------------------------------------------------------
 # Accounting (model.md sections 3-5)
 # --------------------------------------------------------------------------------------------
-
-def _phase(energy, consume, harvest, capacity):
-    """One phase with energy causality: pay what battery + harvest allow; clip to capacity.
-
-    Returns (fraction run, energy after, consumed, wasted). Activities run at the fraction the
-    device can pay for, so its bits shrink with it.
-    """
-    available = energy + harvest
-    short = consume > available
-    frac = np.where(short, available / np.where(short, consume, 1.0), 1.0)
-    consumed = np.where(short, available, consume)
-    after = np.maximum(energy + harvest - consumed, 0.0)
-    wasted = np.maximum(after - capacity, 0.0)
-    return frac, after - wasted, consumed, wasted
-
 
 def apply_slot(state: WorldState, plan: SlotPlan, devices: DeviceDecision, cfg: WpmecConfig,
                rngs: list[np.random.Generator]) -> tuple[WorldState, SlotRecord]:
@@ -240,76 +369,99 @@ def apply_slot(state: WorldState, plan: SlotPlan, devices: DeviceDecision, cfg: 
     The simulator is the ground truth: whatever it was told, energy causality holds. A UAV asked
     to serve that cannot pay for flight + computing is forced to charge (a violation of (10c)).
     """
-    T = cfg.world.slot_length
-    dev, uav = cfg.device, cfg.uav
+    k = _derived(cfg)
+    T = k.slot_length
+    n, n_uav = plan.beta.shape
 
     # UAVs: forced charging where the requested beta cannot be paid.
-    p_cpu = uav.energy_coefficient * uav.cpu_frequency ** 3
-    serve_cost = T * (plan.flight_power + p_cpu)
+    serve_cost = T * (plan.flight_power + k.uav_cpu_power)
     violation = (plan.beta == 1) & (state.uav_energy < serve_cost)
-    beta = np.where(violation, 0, plan.beta).astype(np.int8)
-    uav_harvest = (1 - beta) * uav.laser_efficiency * cfg.channel.laser_power * T \
-        * laser_gain(plan.uav_xy, cfg)
-    uav_demand = T * plan.flight_power + beta * T * p_cpu
-    uav_avail = state.uav_energy + uav_harvest
-    uav_paid = np.minimum(uav_demand, uav_avail)
-    uav_unpaid = uav_demand - uav_paid
-    uav_after = np.maximum(uav_avail - uav_paid, 0.0)
-    uav_wasted = np.maximum(uav_after - uav.battery_capacity, 0.0)
-    uav_after = uav_after - uav_wasted
+    forced = np.count_nonzero(violation) > 0
+    beta = plan.beta.astype(np.int8)   # a copy: the effective beta
+    if forced:
+        beta[violation] = 0
+    serving = beta.astype(float)       # beta is 0/1: beta * x is x or 0, (1 - beta) * x the other
+    # The per-UAV quantities summed over the UAVs are rows of one block: one reduction.
+    uav_rows = np.empty((6, n, n_uav))
+    paid, harvest_u, wasted_u, unpaid, before_u, after_u = uav_rows
+    if np.count_nonzero(beta) == beta.size:    # nobody charges: no laser harvest to compute
+        harvest_u.fill(0.0)
+    else:
+        np.multiply(k.laser_energy * laser_gain(plan.uav_xy, cfg), _ONE - serving, out=harvest_u)
+    demand = T * plan.flight_power + serving * k.uav_cpu_energy
+    available_u = state.uav_energy + harvest_u
+    np.minimum(demand, available_u, out=paid)
+    np.subtract(demand, paid, out=unpaid)
+    uav_after = available_u - paid     # >= 0: never pays more than is available
+    np.maximum(uav_after - k.uav_capacity, _ZERO, out=wasted_u)
+    uav_after -= wasted_u
+    before_u[...] = state.uav_energy
+    after_u[...] = uav_after
+    e_uav, h_uav, w_uav, unpaid_sum, u_before, u_after = np.add.reduce(uav_rows, axis=-1)
 
-    if violation.any():  # targets change where a serving UAV was forced to charge
+    if forced:  # targets change where a serving UAV was forced to charge
         rate, _, tx = _device_links(state.device_xy, plan.uav_xy, beta, cfg)
     else:
         rate, tx = plan.rate, plan.tx_power
 
-    # Devices, phase by phase: off_k = 1 where the device offloads in phase k.
+    # Devices, both phases at once on a leading phase axis: off[p] where the device offloads in
+    # phase p, which lasts dur[p] (tau T, then (1 - tau) T); local computing runs in both.
+    # The per-device, per-phase quantities that are summed are rows of one block: their phase
+    # totals are one addition and their sums over the devices one reduction.
     alpha = np.asarray(devices.alpha, dtype=np.int8)
     tau = np.asarray(devices.tau, dtype=float)
-    p_loc = dev.energy_coefficient * dev.cpu_frequency ** 3 if devices.local else 0.0
-    b_loc = dev.cpu_frequency / dev.cycles_per_bit if devices.local else 0.0
+    m = alpha.shape[1]
+    off = alpha == _PHASE_OFFLOADER
+    offloading = off.astype(float)
+    dur = np.empty((2, n, m))
+    dur[0] = (tau * T)[:, None]
+    dur[1] = ((_ONE - tau) * T)[:, None]
+    consume = (k.device_cpu_power[bool(devices.local)] + tx * offloading) * dur
+    block = np.empty((5, 2, n, m))
+    bits_local, bits_off, used, harvest, lost = block
+    np.multiply(np.where(off, _ZERO, plan.harvest_power), dur, out=harvest)
+
+    # Energy causality, phase by phase (phase 2 starts from phase 1's battery): a device short of
+    # energy runs the phase's activities at the fraction it can pay for.
+    available = np.empty((2, n, m))
     energy = state.device_energy
-    durations = (tau[:, None] * T, (1.0 - tau[:, None]) * T)
-    offloading = (alpha == 1, alpha == 0)
-    bits_local = bits_off = consumed = harvested = wasted = 0.0
-    shortfall = np.zeros(alpha.shape, dtype=bool)
-    for dur, off in zip(durations, offloading):
-        consume = (p_loc + np.where(off, tx, 0.0)) * dur
-        harvest = np.where(off, 0.0, plan.harvest_power) * dur
-        frac, energy, used, lost = _phase(energy, consume, harvest, dev.battery_capacity)
-        shortfall |= frac < 1.0
-        bits_local = bits_local + frac * b_loc * dur
-        bits_off = bits_off + np.where(off, frac * rate * dur, 0.0)
-        consumed = consumed + used
-        harvested = harvested + harvest
-        wasted = wasted + lost
+    for p in range(2):
+        np.add(energy, harvest[p], out=available[p])
+        np.minimum(consume[p], available[p], out=used[p])
+        after = available[p] - used[p]   # >= 0: never uses more than is available
+        np.maximum(after - k.device_capacity, _ZERO, out=lost[p])
+        energy = after - lost[p]
+    frac = np.empty((2, n, m))
+    frac.fill(1.0)
+    np.divide(available, consume, out=frac, where=consume > available)
+    np.multiply(frac * k.device_cpu_rate[bool(devices.local)], dur, out=bits_local)
+    np.multiply(frac * rate * dur, offloading, out=bits_off)
 
-    e_dev = consumed.sum(axis=1)
-    e_uav = uav_paid.sum(axis=1)
-    bits_l = bits_local.sum(axis=1) if np.ndim(bits_local) else np.zeros(state.num_envs)
-    bits_o = bits_off.sum(axis=1)
+    dev_rows = np.empty((7, n, m))
+    np.add(block[:, 0], block[:, 1], out=dev_rows[:5])   # phase 1 + phase 2
+    dev_rows[5] = state.device_energy
+    dev_rows[6] = energy
+    b_l, b_o, e_dev, h_dev, w_dev, e_before, e_after = np.add.reduce(dev_rows, axis=-1)
+    short = frac < _ONE
+
     total_e = e_dev + e_uav
-    bits = bits_l + bits_o
-    efficiency = np.where(total_e > 0, bits / np.where(total_e > 0, total_e, 1.0), 0.0)
-
-    h_dev, h_uav = harvested.sum(axis=1), uav_harvest.sum(axis=1)
-    w_dev, w_uav = wasted.sum(axis=1), uav_wasted.sum(axis=1)
-    before = state.device_energy.sum(axis=1) + state.uav_energy.sum(axis=1)
-    after = energy.sum(axis=1) + uav_after.sum(axis=1)
-    lhs = before + h_dev + h_uav
-    rhs = after + total_e + w_dev + w_uav
+    bits = b_l + b_o
+    efficiency = np.zeros(n)
+    np.divide(bits, total_e, out=efficiency, where=total_e > _ZERO)
+    lhs = e_before + u_before + h_dev + h_uav
+    rhs = e_after + u_after + total_e + w_dev + w_uav
     audit = np.abs(lhs - rhs) / np.maximum(np.abs(lhs), 1e-12)
 
     n_t1 = alpha.sum(axis=1)
     u_t1 = beta.sum(axis=1)
     record = SlotRecord(
-        slot=state.slot, bits_local=bits_l, bits_offloaded=bits_o, bits=bits,
+        slot=state.slot, bits_local=b_l, bits_offloaded=b_o, bits=bits,
         energy_devices=e_dev, energy_uavs=e_uav, energy=total_e, efficiency=efficiency,
         harvested_devices=h_dev, harvested_uavs=h_uav, wasted_devices=w_dev, wasted_uavs=w_uav,
         uav_violation=violation, uav_violations=violation.sum(axis=1),
-        uav_unpaid=uav_unpaid.sum(axis=1), device_shortfalls=shortfall.sum(axis=1),
-        tau=tau.copy(), n_type1_devices=n_t1, n_type2_devices=alpha.shape[1] - n_t1,
-        n_type1_uavs=u_t1, n_type2_uavs=beta.shape[1] - u_t1, audit_error=audit,
+        uav_unpaid=unpaid_sum, device_shortfalls=(short[0] | short[1]).sum(axis=1),
+        tau=tau.copy(), n_type1_devices=n_t1, n_type2_devices=m - n_t1,
+        n_type1_uavs=u_t1, n_type2_uavs=n_uav - u_t1, audit_error=audit,
         beta=beta, uav_xy=plan.uav_xy)
 
     device_xy, heading = move_devices(state.device_xy, state.device_heading, cfg, rngs)
@@ -325,8 +477,11 @@ def apply_slot(state: WorldState, plan: SlotPlan, devices: DeviceDecision, cfg: 
 # --------------------------------------------------------------------------------------------
 
 def _draws(rngs, m):
-    """One (2, M) block of uniforms per environment: speed and turn."""
-    return np.stack([r.random((2, m)) for r in rngs], axis=0)
+    """One (2, M) block of uniforms per environment, speed and turn, from the env's own stream."""
+    u = np.empty((len(rngs), 2, m))
+    for r, block in zip(rngs, u):
+        r.random(out=block)
+    return u
 
 
 def move_devices(xy, heading, cfg: WpmecConfig, rngs):
@@ -336,47 +491,41 @@ def move_devices(xy, heading, cfg: WpmecConfig, rngs):
     intersection: straight p, left (1-p)/2, right (1-p)/2, among the headings that stay inside
     the area (renormalised); along the border when straight leads out; back only if nothing else.
     """
-    world, dev = cfg.world, cfg.device
-    sp, side = world.street_spacing, world.area_side
+    k = _derived(cfg)
     u = _draws(rngs, xy.shape[1])
-    dist = (dev.speed_min + (dev.speed_max - dev.speed_min) * u[:, 0]) * world.slot_length
-    along_x = (heading % 2) == 0
-    sign = np.where(heading < 2, 1.0, -1.0)
-    s = np.where(along_x, xy[..., 0], xy[..., 1])
-    cross = np.where(along_x, xy[..., 1], xy[..., 0])
-    k = s / sp
-    nxt = np.where(sign > 0, (np.floor(k + 1e-9) + 1.0) * sp, (np.ceil(k - 1e-9) - 1.0) * sp)
+    dist = (k.speed_min + k.speed_span * u[:, 0]) * k.slot_length
+    h = heading.astype(np.intp)            # table index
+    planar = xy.transpose(2, 0, 1).copy()   # contiguous x and y
+    s = np.where(_HEADING_ALONG_X.take(h), planar[0], planar[1])   # position along the street
+    # The next intersection ahead: the next multiple of the spacing in the walking direction.
+    # (Walking towards 0 it comes out as -0.0 rather than 0.0 for the intersection at 0; that
+    # zero only ever gets non-negative steps added to it, so positions are unaffected.)
+    nxt = np.floor(_HEADING_SIGN.take(h) * (s / k.street_spacing) + 1e-9)
+    nxt += _ONE
+    nxt *= k.signed_spacing.take(h)
     to_int = np.abs(nxt - s)
     passes = dist >= to_int
-    s_new = np.where(passes, nxt, s + sign * dist)
-    remaining = np.where(passes, dist - to_int, 0.0)
 
-    # Intersection point and the allowed headings there.
-    ix = np.where(along_x, s_new, cross)
-    iy = np.where(along_x, cross, s_new)
-    eps = 1e-9
-    allowed = np.stack([ix < side - eps, iy < side - eps, ix > eps, iy > eps], axis=-1)
-    left, right = (heading + 1) % 4, (heading + 3) % 4
-    cand = np.stack([heading, left, right], axis=-1)
-    ok = np.take_along_axis(allowed, cand.astype(np.int64), axis=-1)
-    ps = dev.p_straight
-    w = ok * np.array([ps, (1 - ps) / 2, (1 - ps) / 2])
-    none = w.sum(axis=-1) == 0
-    w = np.where(none[..., None], ok * np.array([0.0, 1.0, 1.0]), w)
-    total = w.sum(axis=-1)
-    cum = np.cumsum(w, axis=-1) / np.where(total > 0, total, 1.0)[..., None]
-    pick = (u[:, 1][..., None] >= cum[..., :2]).sum(axis=-1)
-    turned = np.take_along_axis(cand, pick[..., None].astype(np.int64), axis=-1)[..., 0]
-    turned = np.where(total > 0, turned, (heading + 2) % 4)
-    new_heading = np.where(passes, turned, heading).astype(np.int8)
-
-    # After an intersection, move the remaining distance along the new heading.
-    x = np.where(passes, ix + _HEADING_X[new_heading] * remaining,
-                 np.where(along_x, s_new, cross))
-    y = np.where(passes, iy + _HEADING_Y[new_heading] * remaining,
-                 np.where(along_x, cross, s_new))
-    out = np.stack([np.clip(x, 0.0, side), np.clip(y, 0.0, side)], axis=-1)
-    return out, new_heading
+    # Everyone walks straight on; the few that reach an intersection are redone below.
+    out = xy + _HEADING_XY.take(h, axis=0) * dist[..., None]
+    new_heading = heading.astype(np.int8)
+    hit = passes.ravel().nonzero()[0]       # flat indices of the devices at an intersection
+    if hit.size:
+        hh = h.ravel().take(hit)
+        point = xy.reshape(-1, 2).take(hit, axis=0)          # becomes the intersection
+        point[np.arange(hit.size), _HEADING_AXIS.take(hh)] = nxt.ravel().take(hit)
+        remaining = (dist - to_int).ravel().take(hit)
+        # The open headings (bit d: heading d stays inside the area), then the turn drawn.
+        open_bits = np.concatenate([point < k.inner_side, point > 1e-9], axis=1)
+        code = hh * 16 + open_bits @ _ALLOWED_BITS
+        u_turn = u[:, 1].ravel().take(hit)
+        outcome = code * 3
+        outcome += u_turn >= k.turn_thresholds[0].take(code)
+        outcome += u_turn >= k.turn_thresholds[1].take(code)
+        turned = k.turn_heading.take(outcome)
+        out.reshape(-1, 2)[hit] = point + _HEADING_XY.take(turned, axis=0) * remaining[:, None]
+        new_heading.reshape(-1)[hit] = turned
+    return _clip_to_area(out, k.area_side), new_heading
 
 
 # --------------------------------------------------------------------------------------------
@@ -419,6 +568,4 @@ def initial_state(cfg: WpmecConfig, seeds: list[int]) -> tuple[WorldState, list]
 
 def threshold_alpha(energy, cfg: WpmecConfig, local: bool = True):
     """alpha* = 1 iff E > Theta_s = (k f^3 + P) T (13) — also the simulator's fallback."""
-    dev = cfg.device
-    p_loc = dev.energy_coefficient * dev.cpu_frequency ** 3 if local else 0.0
-    return (energy > (p_loc + dev.tx_power) * cfg.world.slot_length).astype(np.int8)
+    return (energy > _derived(cfg).alpha_threshold[bool(local)]).astype(np.int8)
