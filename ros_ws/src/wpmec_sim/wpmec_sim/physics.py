@@ -20,8 +20,8 @@ from .config import WpmecConfig
 # Device headings on the street grid: +x, +y, -x, -y (left turn = +1 mod 4), as lookup tables
 # indexed by heading (one fancy index instead of a chain of np.where on `heading`).
 _HEADING_XY = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])  # unit step
-_HEADING_AXIS = np.array([0, 1, 0, 1])                                      # coordinate it walks
-_HEADING_ALONG_X = _HEADING_AXIS == 0
+_HEADING_AXIS_MASK = _HEADING_XY != 0.0        # (4, 2): the coordinate a heading walks along
+_HEADING_ALONG_X = _HEADING_AXIS_MASK[:, 0].copy()
 _HEADING_SIGN = np.array([1.0, 1.0, -1.0, -1.0])                            # direction on it
 _ALLOWED_BITS = np.array([1, 2, 4, 8])  # bit d of a code: heading d stays inside the area
 
@@ -132,20 +132,22 @@ class SlotRecord:
 # Per-configuration constants
 # --------------------------------------------------------------------------------------------
 # A note on speed. With tens of devices every array here is tiny, so a step costs what its
-# numpy calls cost, not their arithmetic. The hot path is therefore written to make few calls
-# and cheap ones: constants are cached per configuration as 0-d float64 arrays (a Python float
-# operand is converted on every call), operands have the same shape and dtype where that can
-# be arranged (broadcasting and casting leave numpy's fast path), and per-phase or per-quantity
-# arrays are stacked so that one call serves several. Every rewrite keeps the floating-point
-# operations and their order, so the results are bit-for-bit those of the plain formulas for
-# every finite input with 0/1 decisions (alpha, beta), the documented domain.
+# numpy calls cost (about a microsecond each), not their arithmetic. The hot path is therefore
+# written to make few calls and cheap ones: constants are cached per configuration as 0-d
+# float64 arrays (a Python float operand is converted on every call; being float64, the
+# functions compute in float64 whatever the input precision, like the state), operands have the
+# same shape and dtype where that can be arranged (broadcasting and casting leave numpy's fast
+# path), and per-phase or per-quantity arrays are stacked so that one call serves several.
+# Every rewrite keeps the floating-point operations and their order, so the results are
+# bit-for-bit those of the plain formulas for every finite input with 0/1 decisions (alpha,
+# beta), the documented domain.
 
 def _c(value) -> np.ndarray:
     """A constant as a 0-d float64 array."""
     return np.array(value, dtype=float)
 
 
-_ZERO, _ONE = _c(0.0), _c(1.0)
+_ZERO, _ONE, _THREE = _c(0.0), _c(1.0), _c(3.0)
 
 
 class _Derived:
@@ -268,8 +270,8 @@ def uplink_rate(gain, cfg: WpmecConfig):
 def ap_gain(device_xy, ap_xyz, cfg: WpmecConfig):
     """hhat_m = sum_n g0 d_mn^-kappa over the APs, with d the 3-D distance (3); shape (N, M)."""
     # The terms are computed laid out (N, N_AP, M), a contiguous row of devices per AP (cheap
-    # broadcasts), and summed laid out (N, M, N_AP), as the formula reads: the sum over a
-    # trailing axis is the one whose order (numpy's pairwise summation) the results depend on.
+    # broadcasts), but summed laid out (N, M, N_AP) as before: numpy sums a contiguous axis
+    # pairwise and any other axis term by term, and the order of a sum shows in its last bits.
     dx = device_xy[:, None, :, 0] - ap_xyz[:, :, 0, None]
     dy = device_xy[:, None, :, 1] - ap_xyz[:, :, 1, None]
     d2 = np.multiply(dx, dx, out=dx)
@@ -292,7 +294,7 @@ def laser_gain(uav_xy, cfg: WpmecConfig):
 def flight_power(airspeed, cfg: WpmecConfig):
     """P_f(v) = zeta1 v^3 + zeta2 / v (7)."""
     k = _derived(cfg)
-    return k.zeta1 * airspeed ** 3 + k.zeta2 / airspeed
+    return k.zeta1 * np.power(airspeed, _THREE) + k.zeta2 / airspeed
 
 
 def airspeed_of(displacement, cfg: WpmecConfig):
@@ -335,8 +337,9 @@ def plan_slot(state: WorldState, decision: UavDecision, cfg: WpmecConfig) -> Slo
                     harvest_power=harvest)
 
 
-def _device_links(device_xy, uav_xy, beta, cfg):
-    """Each device's best type-1 UAV: rate, target (-1 without one) and transmit power."""
+def _device_links(device_xy, uav_xy, beta, cfg, with_target=True):
+    """Each device's best type-1 UAV: rate, target (-1 without one; None unless with_target)
+    and transmit power."""
     shape = device_xy.shape[:2]
     if not np.count_nonzero(beta):   # no UAV serves anywhere: no links (rate log2(1 + 0) = 0)
         target = np.empty(shape, dtype=np.intp)
@@ -350,9 +353,10 @@ def _device_links(device_xy, uav_xy, beta, cfg):
     for u in range(1, gain.shape[0]):
         np.maximum(gain[u - 1], gain[u], out=gain[u])
     best = gain[-1]
-    target = np.add.reduce(gain < best, axis=0, dtype=np.intp)
     has = best >= _ZERO
-    target = np.where(has, target, -1)
+    target = None
+    if with_target:
+        target = np.where(has, np.add.reduce(gain < best, axis=0, dtype=np.intp), -1)
     rate = uplink_rate(np.maximum(best, _ZERO), cfg)   # best is -1 where no UAV serves
     tx = np.where(has, _derived(cfg).tx_power, _ZERO)
     return rate, target, tx
@@ -380,10 +384,12 @@ def apply_slot(state: WorldState, plan: SlotPlan, devices: DeviceDecision, cfg: 
     beta = plan.beta.astype(np.int8)   # a copy: the effective beta
     if forced:
         beta[violation] = 0
-    serving = beta.astype(float)       # beta is 0/1: beta * x is x or 0, (1 - beta) * x the other
-    # The per-UAV quantities summed over the UAVs are rows of one block: one reduction.
-    uav_rows = np.empty((6, n, n_uav))
-    paid, harvest_u, wasted_u, unpaid, before_u, after_u = uav_rows
+    # The per-UAV quantities summed over the UAVs are rows of one block: one reduction sums
+    # them all, the counts too (sums of 0/1 in float64 are exact).
+    uav_rows = np.empty((8, n, n_uav))
+    paid, harvest_u, wasted_u, unpaid, before_u, after_u, violated, serving = uav_rows
+    violated[...] = violation
+    serving[...] = beta                # beta is 0/1: beta * x is x or 0, (1 - beta) * x the other
     if np.count_nonzero(beta) == beta.size:    # nobody charges: no laser harvest to compute
         harvest_u.fill(0.0)
     else:
@@ -397,12 +403,20 @@ def apply_slot(state: WorldState, plan: SlotPlan, devices: DeviceDecision, cfg: 
     uav_after -= wasted_u
     before_u[...] = state.uav_energy
     after_u[...] = uav_after
-    e_uav, h_uav, w_uav, unpaid_sum, u_before, u_after = np.add.reduce(uav_rows, axis=-1)
+    uav_sums = np.add.reduce(uav_rows, axis=-1)
+    e_uav, h_uav, w_uav, unpaid_sum, u_before, u_after = uav_sums[:6]
+    n_violations, u_t1 = uav_sums[6:].astype(np.int_)
 
-    if forced:  # targets change where a serving UAV was forced to charge
-        rate, _, tx = _device_links(state.device_xy, plan.uav_xy, beta, cfg)
-    else:
-        rate, tx = plan.rate, plan.tx_power
+    rate, tx = plan.rate, plan.tx_power
+    if forced:  # targets change where a serving UAV was forced to charge: redo those envs
+        redo = violation.any(axis=1)
+        if redo.all():
+            rate, _, tx = _device_links(state.device_xy, plan.uav_xy, beta, cfg, False)
+        else:
+            e = redo.nonzero()[0]
+            rate, tx = rate.copy(), tx.copy()
+            rate[e], _, tx[e] = _device_links(state.device_xy[e], plan.uav_xy[e], beta[e], cfg,
+                                              False)
 
     # Devices, both phases at once on a leading phase axis: off[p] where the device offloads in
     # phase p, which lasts dur[p] (tau T, then (1 - tau) T); local computing runs in both.
@@ -416,7 +430,7 @@ def apply_slot(state: WorldState, plan: SlotPlan, devices: DeviceDecision, cfg: 
     dur = np.empty((2, n, m))
     dur[0] = (tau * T)[:, None]
     dur[1] = ((_ONE - tau) * T)[:, None]
-    consume = (k.device_cpu_power[bool(devices.local)] + tx * offloading) * dur
+    consume = (k.device_cpu_power[bool(devices.local)] + tx * offloading) * dur   # demand, J
     block = np.empty((5, 2, n, m))
     bits_local, bits_off, used, harvest, lost = block
     np.multiply(np.where(off, _ZERO, plan.harvest_power), dur, out=harvest)
@@ -437,12 +451,16 @@ def apply_slot(state: WorldState, plan: SlotPlan, devices: DeviceDecision, cfg: 
     np.multiply(frac * k.device_cpu_rate[bool(devices.local)], dur, out=bits_local)
     np.multiply(frac * rate * dur, offloading, out=bits_off)
 
-    dev_rows = np.empty((7, n, m))
+    dev_rows = np.empty((9, n, m))
     np.add(block[:, 0], block[:, 1], out=dev_rows[:5])   # phase 1 + phase 2
     dev_rows[5] = state.device_energy
     dev_rows[6] = energy
-    b_l, b_o, e_dev, h_dev, w_dev, e_before, e_after = np.add.reduce(dev_rows, axis=-1)
     short = frac < _ONE
+    np.logical_or(short[0], short[1], out=dev_rows[7])   # short of energy in some phase
+    dev_rows[8] = alpha
+    dev_sums = np.add.reduce(dev_rows, axis=-1)
+    b_l, b_o, e_dev, h_dev, w_dev, e_before, e_after = dev_sums[:7]
+    n_short, n_t1 = dev_sums[7:].astype(np.int_)        # exact: sums of small integers
 
     total_e = e_dev + e_uav
     bits = b_l + b_o
@@ -452,14 +470,12 @@ def apply_slot(state: WorldState, plan: SlotPlan, devices: DeviceDecision, cfg: 
     rhs = e_after + u_after + total_e + w_dev + w_uav
     audit = np.abs(lhs - rhs) / np.maximum(np.abs(lhs), 1e-12)
 
-    n_t1 = alpha.sum(axis=1)
-    u_t1 = beta.sum(axis=1)
     record = SlotRecord(
         slot=state.slot, bits_local=b_l, bits_offloaded=b_o, bits=bits,
         energy_devices=e_dev, energy_uavs=e_uav, energy=total_e, efficiency=efficiency,
         harvested_devices=h_dev, harvested_uavs=h_uav, wasted_devices=w_dev, wasted_uavs=w_uav,
-        uav_violation=violation, uav_violations=violation.sum(axis=1),
-        uav_unpaid=unpaid_sum, device_shortfalls=(short[0] | short[1]).sum(axis=1),
+        uav_violation=violation, uav_violations=n_violations,
+        uav_unpaid=unpaid_sum, device_shortfalls=n_short,
         tau=tau.copy(), n_type1_devices=n_t1, n_type2_devices=m - n_t1,
         n_type1_uavs=u_t1, n_type2_uavs=n_uav - u_t1, audit_error=audit,
         beta=beta, uav_xy=plan.uav_xy)
@@ -494,8 +510,8 @@ def move_devices(xy, heading, cfg: WpmecConfig, rngs):
     k = _derived(cfg)
     u = _draws(rngs, xy.shape[1])
     dist = (k.speed_min + k.speed_span * u[:, 0]) * k.slot_length
-    h = heading.astype(np.intp)            # table index
-    planar = xy.transpose(2, 0, 1).copy()   # contiguous x and y
+    h = heading.astype(np.intp)                 # indexes the heading tables
+    planar = xy.transpose(2, 0, 1).copy()        # contiguous x and y
     s = np.where(_HEADING_ALONG_X.take(h), planar[0], planar[1])   # position along the street
     # The next intersection ahead: the next multiple of the spacing in the walking direction.
     # (Walking towards 0 it comes out as -0.0 rather than 0.0 for the intersection at 0; that
@@ -506,16 +522,20 @@ def move_devices(xy, heading, cfg: WpmecConfig, rngs):
     to_int = np.abs(nxt - s)
     passes = dist >= to_int
 
-    # Everyone walks straight on; the few that reach an intersection are redone below.
-    out = xy + _HEADING_XY.take(h, axis=0) * dist[..., None]
-    new_heading = heading.astype(np.int8)
-    hit = passes.ravel().nonzero()[0]       # flat indices of the devices at an intersection
+    # Everyone walks straight on (the other coordinate gets + 0.0); the few devices that reach
+    # an intersection this slot are redone below, on flat indices into C-ordered arrays.
+    out = np.empty(xy.shape)
+    np.add(xy, _HEADING_XY.take(h, axis=0) * dist[..., None], out=out)
+    new_heading = np.array(heading, dtype=np.int8, order="C")
+    hit = passes.ravel().nonzero()[0]
     if hit.size:
         hh = h.ravel().take(hit)
-        point = xy.reshape(-1, 2).take(hit, axis=0)          # becomes the intersection
-        point[np.arange(hit.size), _HEADING_AXIS.take(hh)] = nxt.ravel().take(hit)
+        # The intersection: the walking coordinate becomes the intersection's, the other stays.
+        point = np.where(_HEADING_AXIS_MASK.take(hh, axis=0), nxt.ravel().take(hit)[:, None],
+                         xy.reshape(-1, 2).take(hit, axis=0))
         remaining = (dist - to_int).ravel().take(hit)
-        # The open headings (bit d: heading d stays inside the area), then the turn drawn.
+        # The headings open there (bit d: heading d stays inside the area), then the turn: the
+        # heading of the outcome the draw falls into, 3 outcomes per code.
         open_bits = np.concatenate([point < k.inner_side, point > 1e-9], axis=1)
         code = hh * 16 + open_bits @ _ALLOWED_BITS
         u_turn = u[:, 1].ravel().take(hit)
