@@ -11,6 +11,11 @@
   <exec_depend>wpmec_msgs_py</exec_depend>
   <exec_depend>wpmec_sim</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <!-- launch/wpmec.launch.py (ros2 launch, full ROS 2 installs only) -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>

@@ -9,11 +9,12 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>wpmec_msgs_py</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- pip-only dependencies (no rosdep key on Jazzy): mcap, zstandard -->
+  <!-- pip-only dependencies (no rosdep key on Jazzy): mcap, zstandard, lz4 -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -124,6 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .distral.train import add_train_parser
     add_train_parser(sub)
+    from .introspect import add_introspection_parsers; add_introspection_parsers(sub)
     from .bag_cli import add_bag_parser
     add_bag_parser(sub)
     return p

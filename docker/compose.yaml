@@ -1,0 +1,113 @@
+# The wpmec node graph as containers: one service per node of wpmec_scheduler.graph.NODES, plus
+# the recorder, all from the image of docker/Dockerfile, on one ROS_DOMAIN_ID.
+#
+#   docker compose -f docker/compose.yaml up --build        # from the repository root
+#   WPMEC_ALGORITHM=random WPMEC_RUN=try2 docker compose -f docker/compose.yaml up
+#
+# Results go to ../runs/<WPMEC_RUN>/ on the host: summary.json (simulator) and the bag
+# rosbag2_<date>-<time>/ (recorder, as `ros2 bag record` names it). The simulator exits after its
+# slots (sim.slots in config/simulator.yaml, default 300); then `docker compose down` (SIGINT: the
+# recorder closes its bag).
+#
+# Networking: a user-defined bridge network, on which DDS discovery (multicast) works between
+# containers; ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET lets it leave localhost. The containers do not
+# share /dev/shm, so Fast DDS is told to use UDP only (FASTDDS_BUILTIN_TRANSPORTS=UDPv4): it
+# prefers shared memory between participants it takes to be on one host, and containers in
+# different IPC namespaces would then exchange nothing. (Alternative: `network_mode: host` plus
+# `ipc: host` on every service, which shares the host's network and shared memory.)
+#
+# NOT RUN on the project's development machines: they have no container engine.
+name: wpmec
+
+x-node: &node
+  image: wpmec:jazzy
+  init: true
+  stop_signal: SIGINT
+  stop_grace_period: 20s
+  restart: "no"
+  networks: [wpmec]
+  environment: &ros-environment
+    ROS_DOMAIN_ID: ${ROS_DOMAIN_ID:-42}
+    ROS_AUTOMATIC_DISCOVERY_RANGE: SUBNET
+    RMW_IMPLEMENTATION: rmw_fastrtps_cpp
+    FASTDDS_BUILTIN_TRANSPORTS: UDPv4
+    PYTHONUNBUFFERED: "1"
+
+services:
+  simulator:
+    <<: *node
+    build:
+      context: ..
+      dockerfile: docker/Dockerfile
+    depends_on: [device_scheduler, policy, recorder]
+    volumes:
+      - ../runs:/data/runs
+    command:
+      - ros2
+      - run
+      - wpmec_sim
+      - simulator
+      - --ros-args
+      - --params-file
+      - /ws/install/wpmec_sim/share/wpmec_sim/config/simulator.yaml
+      # with the recorder of this file, as `wpmec run` records (graph.node_parameters)
+      - -p
+      - sim.expect_nodes:=3
+      - -p
+      - sim.expect_recorders:=1
+      - -p
+      - sim.summary_path:=/data/runs/${WPMEC_RUN:-compose}/summary.json
+
+  device_scheduler:
+    <<: *node
+    command:
+      - ros2
+      - run
+      - wpmec_scheduler
+      - device_scheduler
+      - --ros-args
+      - --params-file
+      - /ws/install/wpmec_scheduler/share/wpmec_scheduler/config/device_scheduler.yaml
+      - -p
+      - scheduler.device_side:=${WPMEC_DEVICE_SIDE:-mural}
+
+  policy:
+    <<: *node
+    volumes:
+      - ../models:/models:ro
+    command:
+      - ros2
+      - run
+      - wpmec_scheduler
+      - policy
+      - --ros-args
+      - --params-file
+      - /ws/install/wpmec_scheduler/share/wpmec_scheduler/config/policy.yaml
+      - -p
+      - policy.algorithm:=${WPMEC_ALGORITHM:-greedy}
+      # learned algorithms load this model (greedy and random ignore it)
+      - -p
+      - policy.model_dir:=/models/${WPMEC_MODEL:-mural-default}
+
+  recorder:
+    <<: *node
+    volumes:
+      - ../runs:/data/runs
+    # bag_dir '' (config/recorder.yaml): rosbag2_<date>-<time>/ in the working directory
+    working_dir: /data/runs/${WPMEC_RUN:-compose}
+    command:
+      - ros2
+      - run
+      - wpmec_sim
+      - recorder
+      - --ros-args
+      - --params-file
+      - /ws/install/wpmec_sim/share/wpmec_sim/config/recorder.yaml
+      - -p
+      - algorithm:=${WPMEC_ALGORITHM:-greedy}
+      - -p
+      - device_side:=${WPMEC_DEVICE_SIDE:-mural}
+
+networks:
+  wpmec:
+    driver: bridge

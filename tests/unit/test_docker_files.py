@@ -1,0 +1,151 @@
+"""docker/Dockerfile and docker/compose.yaml, checked without a container engine (there is none on
+these machines): compose has one service per graph node with its installed executable, params
+file and parameters; one ROS_DOMAIN_ID and the DDS network settings; every path the Dockerfile
+COPYs exists; the pip pins are the project's."""
+import re
+import shlex
+from pathlib import Path
+
+import pytest
+import yaml
+
+from wpmec_scheduler.graph import NODES, RECORDER, RunOptions, node_parameters
+from wpmec_sim.config import make_config
+
+ROOT = Path(__file__).resolve().parents[2]
+DOCKER = ROOT / "docker"
+SPECS = {s.name: s for s in (*NODES, RECORDER)}
+
+
+@pytest.fixture(scope="module")
+def compose():
+    return yaml.safe_load((DOCKER / "compose.yaml").read_text())
+
+
+def dockerfile_instructions():
+    """(instruction, arguments) of docker/Dockerfile, continuation lines joined."""
+    text = re.sub(r"\\\n", " ", (DOCKER / "Dockerfile").read_text())
+    out = []
+    for line in text.splitlines():
+        line = line.strip()
+        if line and not line.startswith("#"):
+            word, _, rest = line.partition(" ")
+            out.append((word.upper(), rest.strip()))
+    return out
+
+
+def ros_args(command):
+    """(package, executable, params file, {name: value} of -p overrides) of a `ros2 run` command."""
+    assert command[:2] == ["ros2", "run"], command
+    package, executable = command[2], command[3]
+    rest = command[4:]
+    assert rest[:1] == ["--ros-args"], command
+    params_file, overrides = None, {}
+    i = 1
+    while i < len(rest):
+        if rest[i] == "--params-file":
+            params_file, i = rest[i + 1], i + 2
+        elif rest[i] == "-p":
+            name, value = rest[i + 1].split(":=", 1)
+            overrides[name], i = value, i + 2
+        else:
+            raise AssertionError(f"unexpected argument {rest[i]!r} in {command}")
+    return package, executable, params_file, overrides
+
+
+def test_one_service_per_node_running_its_installed_executable(compose):
+    services = compose["services"]
+    assert set(services) == set(SPECS)
+    cfg = make_config()
+    recorded = node_parameters(cfg, RunOptions(record=True))
+    for name, svc in services.items():
+        spec = SPECS[name]
+        package, executable, params_file, overrides = ros_args(svc["command"])
+        assert (package, executable) == (spec.package, spec.executable)
+        # the installed copy of the package's config/<node>.yaml (colcon install layout)
+        assert params_file == f"/ws/install/{package}/share/{package}/config/{name}.yaml"
+        assert (ROOT / "ros_ws/src" / package / "config" / f"{name}.yaml").is_file()
+        unknown = set(overrides) - set(recorded[name])
+        assert not unknown, f"{name}: {unknown} are not parameters of graph.node_parameters()"
+
+
+def test_simulator_waits_for_the_recorder_as_wpmec_run_does(compose):
+    """Every simulator parameter that recording changes is overridden to its recording value."""
+    cfg = make_config()
+    plain = node_parameters(cfg, RunOptions())["simulator"]
+    recorded = node_parameters(cfg, RunOptions(record=True))["simulator"]
+    changed = {k: v for k, v in recorded.items() if plain[k] != v and k != "sim.summary_path"}
+    _, _, _, overrides = ros_args(compose["services"]["simulator"]["command"])
+    assert changed and {k: yaml.safe_load(overrides.get(k, "null")) for k in changed} == changed
+
+
+def test_ros_environment_and_network(compose):
+    services = compose["services"]
+    envs = [svc["environment"] for svc in services.values()]
+    assert len({e["ROS_DOMAIN_ID"] for e in envs}) == 1  # one domain for the whole graph
+    for e in envs:
+        assert e["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"
+        assert e["RMW_IMPLEMENTATION"] == "rmw_fastrtps_cpp"
+        assert e["FASTDDS_BUILTIN_TRANSPORTS"] == "UDPv4"  # no shared memory across containers
+    nets = {tuple(svc["networks"]) for svc in services.values()}
+    assert len(nets) == 1
+    (net,) = nets.pop()
+    assert compose["networks"][net]["driver"] == "bridge"
+    assert len({svc["image"] for svc in services.values()}) == 1
+    builds = [svc["build"] for svc in services.values() if "build" in svc]
+    assert builds == [{"context": "..", "dockerfile": "docker/Dockerfile"}]
+    for svc in services.values():
+        assert svc["stop_signal"] == "SIGINT"  # nodes (and the recorder) shut down cleanly
+
+
+def test_volumes(compose):
+    s = compose["services"]
+    assert "../models:/models:ro" in s["policy"]["volumes"]
+    _, _, _, overrides = ros_args(s["policy"]["command"])
+    assert overrides["policy.model_dir"].startswith("/models/")
+    runs = "../runs:/data/runs"
+    assert runs in s["recorder"]["volumes"] and runs in s["simulator"]["volumes"]
+    assert s["recorder"]["working_dir"].startswith("/data/runs/")  # the bag lands on the host
+    recorder_yaml = yaml.safe_load((ROOT / "ros_ws/src/wpmec_sim/config/recorder.yaml").read_text())
+    assert recorder_yaml["recorder"]["ros__parameters"]["bag_dir"] == ""  # -> working_dir
+    _, _, _, overrides = ros_args(s["simulator"]["command"])
+    assert overrides["sim.summary_path"].startswith("/data/runs/")
+
+
+def test_dockerfile_base_copies_and_build():
+    ins = dockerfile_instructions()
+    assert ins[0] == ("FROM", "ros:jazzy-ros-base")
+    copies = [args for word, args in ins if word == "COPY"]
+    assert copies
+    for args in copies:
+        parts = [p for p in shlex.split(args) if not p.startswith("--")]
+        for src in parts[:-1]:
+            assert (ROOT / src).exists(), f"COPY {src}: no such path in the build context"
+    runs = " ".join(args for word, args in ins if word == "RUN")
+    assert "rosdep install --from-paths /ws/src" in runs
+    assert "python3 -m colcon build" in runs and "--install-base install" in runs
+    assert ("WORKDIR", "/ws") in ins  # -> /ws/install, the prefix compose.yaml names
+    assert "source /ws/install/setup.bash" in (DOCKER / "entrypoint.sh").read_text()
+    assert ("ENTRYPOINT", '["/entrypoint.sh"]') in ins
+    ignore = (DOCKER / "Dockerfile.dockerignore").read_text().split()
+    assert "*" in ignore and "!ros_ws/src/" in ignore and "!docker/" in ignore
+
+
+def test_pip_requirements_are_the_projects_pins():
+    def pins(path):
+        return dict(ln.split("==", 1) for ln in (l.split("#")[0].strip()
+                                                  for l in path.read_text().splitlines())
+                    if "==" in ln)
+    project = pins(ROOT / "requirements.txt")
+    docker = pins(DOCKER / "requirements-pip.txt")
+    assert {k: project[k] for k in docker} == docker
+    torch = re.search(r"ARG TORCH_VERSION=(\S+)", (DOCKER / "Dockerfile").read_text()).group(1)
+    assert torch == project["torch"]
+    # every pip-only dependency the package.xml files name is installed
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("package_files",
+                                                  ROOT / "tests/unit/test_package_files.py")
+    package_files = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(package_files)
+    pip_only = set().union(*(package_files.declared(p)[1] for p in package_files.PACKAGES))
+    assert pip_only <= set(docker) | {"torch"}
