@@ -295,8 +295,21 @@ def _stub_launch_modules(monkeypatch):
     return made
 
 
+def test_launch_defaults_are_wpmec_run_defaults():
+    from wpmec_scheduler.cli import build_parser
+    mod = load_launch_module()
+    run = build_parser().parse_args(["run"])
+    cfg, opt, _ = mod.run_options(dict(mod.DEFAULTS, run_dir="runs/x"))
+    assert (opt.algorithm, opt.slots, opt.rate, opt.decision_timeout, opt.visualization,
+            opt.record, opt.model_dir) == (run.algorithm, run.slots, run.rate, run.deadline,
+                                           not run.no_viz, not getattr(run, "no_record", True),
+                                           run.model or "")
+    from wpmec_sim.config import make_config
+    assert cfg == make_config()
+
+
 def test_generate_launch_description_with_stub_launch(monkeypatch, tmp_path):
-    from wpmec_scheduler.graph import NODES
+    from wpmec_scheduler.graph import RunOptions, nodes_for
     made = _stub_launch_modules(monkeypatch)
     mod = load_launch_module()
     ld = mod.generate_launch_description()
@@ -310,7 +323,7 @@ def test_generate_launch_description_with_stub_launch(monkeypatch, tmp_path):
         launch_configurations = dict(mod.DEFAULTS, run_dir=str(tmp_path))
     nodes = opaque.kwargs["function"](Context())
     assert [(n.kwargs["package"], n.kwargs["executable"], n.kwargs["name"]) for n in nodes] == [
-        (s.package, s.executable, s.name) for s in NODES]
+        (s.package, s.executable, s.name) for s in nodes_for(RunOptions(record=True))]
     params_file = tmp_path / "params.yaml"
     for n in nodes:
         assert n.kwargs["parameters"] == [str(params_file)]

@@ -9,8 +9,9 @@ twice. Arguments (``ros2 launch wpmec_scheduler wpmec.launch.py --show-args``):
 * the scenario: ``config`` (a scenario YAML, as ``wpmec run --config``), ``set`` (space-separated
   ``key=value`` overrides), ``devices``, ``uavs``, ``aps``, ``seed``;
 * the run: every field of ``graph.RunOptions`` but ``summary_path`` (``algorithm``, ``model_dir``,
-  ``rate``, ``decision_timeout``, ``slots``, ``visualization``, ``record``, ``bag_dir``, ...), and
-  ``run_dir`` (default ``runs/launch-<time>``; ``summary.json`` and ``params.yaml`` go there).
+  ``rate``, ``decision_timeout``, ``slots``, ``visualization``, ``record`` (default true, as
+  ``wpmec run``), ``bag_dir``, ...), and ``run_dir`` (default ``runs/launch-<time>``;
+  ``params.yaml``, ``summary.json`` and, recording, the bag ``bag/`` go there).
 
 ``launch`` and ``launch_ros`` are imported inside the functions: the project's tests load this
 file without them (they are not installable on machines without a full ROS 2 install).
@@ -32,10 +33,12 @@ def _text(value) -> str:
     return str(value).lower() if isinstance(value, bool) else str(value)
 
 
-#: launch argument -> default (launch arguments are strings)
+#: launch argument -> default (launch arguments are strings): RunOptions' defaults, but records
+#: like `wpmec run` (which has --no-record); tests/unit/test_package_files.py compares the two.
 DEFAULTS: dict[str, str] = {
     **_SCENARIO_ARGS,
     **{name: _text(f.default) for name, f in _RUN_FIELDS.items()},
+    "record": "true",
     "run_dir": "",
 }
 _DESCRIPTIONS = {
