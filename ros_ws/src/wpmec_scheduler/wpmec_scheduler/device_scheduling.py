@@ -229,7 +229,8 @@ def _abcd(al, x, uav, p_loc, b_loc):
     precision when type-1 and type-2 capacities nearly balance.
     """
     m = x.shape[-1]
-    g = np.vecdot(x[2:4, None], np.where(al, _W1, _W2))   # [[C, D'], [A, B']]
+    # (x * w).sum, not np.vecdot: Jazzy's apt numpy (Docker image) is 1.26, without vecdot.
+    g = (x[2:4, None] * np.where(al, _W1, _W2)).sum(axis=-1)   # [[C, D'], [A, B']]
     return g[1, 0], g[1, 1] + m * b_loc, g[0, 0], g[0, 1] + (m * p_loc + uav)
 
 

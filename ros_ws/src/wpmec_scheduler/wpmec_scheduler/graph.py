@@ -38,7 +38,7 @@ RECORDER = NodeSpec("wpmec_sim", "recorder", "recorder", "wpmec_sim.recorder_nod
 @dataclass(frozen=True)
 class RunOptions:
     algorithm: str = "greedy"
-    device_side: str = "mural"
+    device_side: str = ""      # "" = the algorithm's own (algorithms.ALGORITHMS)
     model_dir: str = ""
     rate: float = 0.0
     decision_timeout: float = 2.0
@@ -53,6 +53,8 @@ class RunOptions:
 
 def node_parameters(cfg: WpmecConfig, opt: RunOptions) -> dict[str, dict]:
     """Every node's parameters for one run (the content of its params file)."""
+    from .algorithms import ALGORITHMS
+    side = opt.device_side or ALGORITHMS[opt.algorithm][0]
     scenario = flatten(cfg)
     params = {
         "simulator": {**scenario, "sim.rate": opt.rate, "sim.decision_timeout": opt.decision_timeout,
@@ -60,13 +62,13 @@ def node_parameters(cfg: WpmecConfig, opt: RunOptions) -> dict[str, dict]:
                       "sim.visualization": opt.visualization,
                       "sim.expect_nodes": 3 if opt.record else 2,
                       "sim.expect_recorders": 1 if opt.record else 0},
-        "device_scheduler": {**scenario, "scheduler.device_side": opt.device_side},
+        "device_scheduler": {**scenario, "scheduler.device_side": side},
         "policy": {**scenario, "policy.algorithm": opt.algorithm, "policy.model_dir": opt.model_dir},
     }
     if opt.record:
         import yaml
         params["recorder"] = {"num_uavs": cfg.world.num_uavs, "bag_dir": opt.bag_dir,
-                              "algorithm": opt.algorithm, "device_side": opt.device_side,
+                              "algorithm": opt.algorithm, "device_side": side,
                               "scenario": yaml.safe_dump(to_dict(cfg), sort_keys=False)}
         if opt.bag_chunk_size:
             params["recorder"]["chunk_size"] = opt.bag_chunk_size

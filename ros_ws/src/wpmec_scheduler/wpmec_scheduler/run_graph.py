@@ -87,6 +87,8 @@ def run_graph(args, cfg, run_dir: Path) -> int:
                      summary_path=str(run_dir / "summary.json"), visualization=not args.no_viz,
                      record=record, bag_dir=str(bag_dir))
     domain = free_domain_id()
+    print(f"wpmec run: starting the graph on ROS_DOMAIN_ID {domain} (logs, params and outputs in "
+          f"{run_dir}/)", flush=True)
     bar = _progress(args.slots, "slots")
     t0 = time.perf_counter()
     with Graph(cfg, opt, run_dir, domain) as graph:
