@@ -44,12 +44,14 @@ def test_layout_by_hand():
     o = obs[0, 0]
     np.testing.assert_allclose(o[:4], [0.5, 0.5, 1.0, 1.0], rtol=1e-6)     # x, y, energy, beta
     assert o[4] == pytest.approx(math.hypot(0, 0) / 1000)                   # at the laser
-    assert o[5] == 1.0                                                       # plenty of energy
-    np.testing.assert_allclose(o[6:9], [0.3, 2 / 3, (0.5 + 1.0 + 0.1) / 3], rtol=1e-6)
+    assert o[5] == 1.0 and o[6] == 1.0                      # plenty of energy, can serve
+    g = OWN_FEATURES
+    np.testing.assert_allclose(o[g:g + 3], [0.3, 2 / 3, (0.5 + 1.0 + 0.1) / 3], rtol=1e-6)
     # the other UAV: 100 m east, 1/4 battery, charging, present; then zero padding
-    other = o[9:9 + OTHER_FEATURES]
-    np.testing.assert_allclose(other, [0.1, 0.0, 0.25, 0.0, 1.0], rtol=1e-6, atol=1e-7)
-    assert not o[9 + OTHER_FEATURES:grid_offset()].any()
+    k = OWN_FEATURES + GLOBAL_FEATURES
+    np.testing.assert_allclose(o[k:k + OTHER_FEATURES], [0.1, 0.0, 0.25, 0.0, 1.0], rtol=1e-6,
+                               atol=1e-7)
+    assert not o[k + OTHER_FEATURES:grid_offset()].any()
     # devices: 30 m east -> ring 0 sector 0; 150 m north-east -> ring 2 sector 1;
     # 400 m south -> ring 4 (400 is that ring's inner edge) sector 6
     np.testing.assert_allclose(cell(o, 0, 0), [1 / 3, 0.5, 1.0], rtol=1e-6)
@@ -102,14 +104,26 @@ def test_size_does_not_depend_on_m_or_aps(m, u, aps):
     assert obs.shape == (2, u, observation_size(HP)) and np.isfinite(obs).all()
 
 
+def test_low_battery_features():
+    cfg = make_config({"world": {"num_devices": 3, "num_uavs": 2}})
+    state = hand_state(cfg)
+    state.uav_energy[0] = [6.0, 40.0]          # one slot of serving at loiter costs about 6.56 J
+    dev = DeviceDecision(alpha=np.array([[1, 1, 0]], np.int8), tau=np.array([0.3]))
+    o = encode(state, dev, cfg, HP)[0]
+    assert o[0, 6] == 0.0 and o[1, 6] == 1.0
+    assert o[0, 5] == pytest.approx(6.0 / 65.6, rel=2e-3) and o[1, 5] == pytest.approx(
+        40.0 / 65.6, rel=2e-3)
+
+
 def test_others_sorted_by_distance_and_too_many_uavs_refused():
     cfg = make_config({"world": {"num_devices": 5, "num_uavs": 4}})
     env = WpmecEnv(cfg, 1)
     env.reset(seed=3)
     env.state.uav_xy[0] = [[0, 0], [300, 0], [100, 0], [0, 200]]
     obs = encode(env.state, fallback_device_schedule(env.state, None, cfg), cfg, HP)
-    rel_x = [obs[0, 0, 9 + k * OTHER_FEATURES] for k in range(3)]
-    rel_y = [obs[0, 0, 10 + k * OTHER_FEATURES] for k in range(3)]
+    k0 = OWN_FEATURES + GLOBAL_FEATURES
+    rel_x = [obs[0, 0, k0 + k * OTHER_FEATURES] for k in range(3)]
+    rel_y = [obs[0, 0, k0 + 1 + k * OTHER_FEATURES] for k in range(3)]
     np.testing.assert_allclose(rel_x, [0.1, 0.0, 0.3], atol=1e-7)
     np.testing.assert_allclose(rel_y, [0.0, 0.2, 0.0], atol=1e-7)
     with pytest.raises(ValueError, match="max_uavs"):

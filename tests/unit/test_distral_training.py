@@ -111,3 +111,17 @@ def test_convergence_on_known_curves():
     flat = np.full(100, 5.0)
     assert convergence(flat)["learned"] is False
     assert convergence(flat)["episodes_to_convergence"] == 1
+
+
+def test_checkpoint_selection_keeps_the_best_validation_reward(tmp_path):
+    hp = DistralConfig(**{**TINY.__dict__, "episodes": 8, "validate_every": 1,
+                          "validate_seeds": 1, "eval_seeds": 0})
+    card = train(CFG, hp, tmp_path / "sel", progress=False, log=lambda m: None)
+    rows = [r for r in csv.DictReader(open(tmp_path / "sel" / "training_log.csv"))
+            if r["validation_reward_per_slot"]]
+    assert len(rows) == 8                     # one check per iteration, on every row
+    rewards = [float(r["validation_reward_per_slot"]) for r in rows]
+    best = card["training"]["best_validation"]
+    assert best["reward_per_slot"] == max(rewards)
+    assert f"after episode {best['episode']}" in card["training"]["selected"]
+    assert all(1_000_000 > s >= 900_000 for s in card["training"]["validation_seeds"])

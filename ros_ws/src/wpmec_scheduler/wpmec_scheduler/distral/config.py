@@ -49,18 +49,24 @@ class DistralConfig:
     target_every: int = param(1, "gradient steps between target updates", ge=1)
     grad_clip: float = param(10.0, "max global gradient norm per network group", gt=0)
     # -- training ---------------------------------------------------------------------------
-    episodes: int = param(400, "training episodes in all (num_envs run in lockstep)", ge=1,
+    episodes: int = param(640, "training episodes in all (num_envs run in lockstep)", ge=1,
                           le=10_000_000)
     num_envs: int = param(8, "environments stepped in lockstep", ge=1, le=4096)
     slots: int = param(100, "slots per episode", ge=1, le=100_000)
+    start_energy_min: float = param(0.0, "training episodes draw each UAV's initial energy from "
+                                    "[start_energy_min, start_energy_max] x E_max", ge=0, le=1)
+    start_energy_max: float = param(1.0, "(exploring starts: the scenario's [0.5, 1] would never "
+                                    "show a nearly empty battery)", ge=0, le=1)
     device_side: str = param("mural", "device scheduler during training (fallback: threshold "
                              "alpha, tau = 0.5)", choices=("mural", "fallback"))
     threads: int = param(1, "torch CPU threads (fixed so that runs are bit-for-bit repeatable)",
                          ge=1, le=256)
-    validate_every: int = param(10, "iterations between greedy-policy checks on the validation "
+    validate_every: int = param(5, "iterations between greedy-policy checks on the validation "
                                 "seeds (0: never)", ge=0)
-    validate_seeds: int = param(2, "validation scenario seeds 900000, 900001, ... (neither "
+    validate_seeds: int = param(4, "validation scenario seeds 900000, 900001, ... (neither "
                                 "training nor held-out)", ge=1, le=100)
+    select_best: bool = param(True, "keep the checkpoint with the best validation reward "
+                              "(else the final weights)")
     # -- evaluation (evaluate.py) -----------------------------------------------------------
     eval_seed: int = param(1000, "first held-out scenario seed (training seeds are >= 1e6)",
                            ge=0, lt=1_000_000)
@@ -72,6 +78,9 @@ class DistralConfig:
         if self.episodes % self.num_envs:
             raise ConfigError(f"{prefix}episodes = {self.episodes!r}: must be a multiple of "
                               f"{prefix}num_envs = {self.num_envs!r} (episodes run in lockstep)")
+        if self.start_energy_min > self.start_energy_max:
+            raise ConfigError(f"{prefix}start_energy_min = {self.start_energy_min!r}: must not "
+                              f"exceed {prefix}start_energy_max = {self.start_energy_max!r}")
         if self.batch_size > self.buffer_size:
             raise ConfigError(f"{prefix}batch_size = {self.batch_size!r}: must not exceed "
                               f"{prefix}buffer_size = {self.buffer_size!r}")

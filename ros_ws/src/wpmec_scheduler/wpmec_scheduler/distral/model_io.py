@@ -30,7 +30,7 @@ from .config import DistralConfig
 
 FORMAT = "wpmec-model/1"
 ALGORITHM = "mural"
-OBSERVATION = "egocentric-logpolar/1"
+OBSERVATION = "egocentric-logpolar/2"
 WEIGHTS, CARD = "weights.pt", "card.json"
 
 

@@ -2,10 +2,11 @@
 
 For UAV u in environment n, one float32 vector of ``observation_size(hp)`` entries:
 
-1. own (6): x / side, y / side, energy / E_max, last beta, distance to the laser / side, and
-   energy / (10 slots of serving at loiter speed) clipped to 1, which resolves the low end of the
-   battery where (10c) starts to fail (a 6.6 J threshold is 1.6 % of E_max, hard to read from
-   energy / E_max alone);
+1. own (7): x / side, y / side, energy / E_max, last beta, distance to the laser / side,
+   energy / (10 slots of serving at loiter speed) clipped to 1, and 1 if the battery pays for one
+   slot of serving at loiter speed, else 0. The last two resolve the low end of the battery where
+   (10c) starts to fail: its 6.6 J threshold is 1.6 % of E_max, hard to read from energy / E_max
+   alone, and the replay sees few such states;
 2. global (3): this round's tau, the fraction of type-1 devices (alpha* = 1) and the mean device
    energy / E_m_max;
 3. the other UAVs (5 each, ``max_uavs - 1`` slots, nearest first, zeros after the last): relative
@@ -37,7 +38,7 @@ from wpmec_sim.physics import DeviceDecision, WorldState
 from .config import DistralConfig
 
 SECTORS = 8
-OWN_FEATURES = 6
+OWN_FEATURES = 7
 GLOBAL_FEATURES = 3
 OTHER_FEATURES = 5
 CELL_CHANNELS = 3
@@ -77,7 +78,8 @@ def encode(state: WorldState, devices: DeviceDecision, cfg: WpmecConfig,
     v = cfg.uav.min_power_speed
     serve_slot = cfg.world.slot_length * (cfg.uav.zeta1 * v ** 3 + cfg.uav.zeta2 / v + p_cpu)
     own = np.stack([uav_xy[..., 0] / side, uav_xy[..., 1] / side, uav_e / e_max, beta, laser_d,
-                    np.minimum(uav_e / (10.0 * serve_slot), 1.0)], axis=-1)  # (N, U, 6)
+                    np.minimum(uav_e / (10.0 * serve_slot), 1.0),
+                    (uav_e >= serve_slot).astype(np.float64)], axis=-1)      # (N, U, 7)
 
     # 2. global
     glob = np.stack([tau, alpha.mean(axis=1), dev_e.mean(axis=1)], axis=-1)  # (N, 3)

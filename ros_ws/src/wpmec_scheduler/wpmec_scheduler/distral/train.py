@@ -13,7 +13,8 @@ Algorithm 1. Per batched slot:
    every Q_u, then one on pi0, then the Polyak targets (``DistralLearner.update``).
 
 Episode e (e = 0, 1, ...) uses scenario seed 1_000_000 * (seed + 1) + e, so a training run never
-meets the held-out seeds of ``evaluate.py`` (< 1e6). Deterministic on CPU given the seed:
+meets the held-out seeds of ``evaluate.py`` (< 1e6), and starts its UAVs with batteries drawn
+from [start_energy_min, start_energy_max] (``training_scenario``: exploring starts). Deterministic on CPU given the seed:
 ``torch.manual_seed``, one ``numpy.random.Generator`` for replay batches and the policy's
 exploration, ``torch.use_deterministic_algorithms`` and a fixed thread count.
 
@@ -24,6 +25,7 @@ install; without it the run says so once and goes on).
 """
 from __future__ import annotations
 
+import copy
 import csv
 import dataclasses
 import hashlib
@@ -55,7 +57,8 @@ TRAIN_SEED_BASE = 1_000_000
 VALIDATION_SEED_BASE = 900_000
 LOG_FIELDS = ("episode", "iteration", "scenario_seed", "return", "reward_per_slot",
               "efficiency_mbit_per_j", "uav_violations", "mean_rounds", "q_loss", "pi0_loss",
-              "grad_steps", "wall_s", "validation_efficiency_mbit_per_j")
+              "grad_steps", "wall_s", "validation_reward_per_slot",
+              "validation_efficiency_mbit_per_j", "validation_violations")
 
 
 def training_seeds(seed: int, first: int, count: int) -> list[int]:
@@ -63,14 +66,38 @@ def training_seeds(seed: int, first: int, count: int) -> list[int]:
     return [TRAIN_SEED_BASE * (seed + 1) + first + i for i in range(count)]
 
 
-def validate_greedy(cfg, agent, hp, scheduler) -> float:
-    """Mean efficiency (Mbit/J) of the greedy policy on the validation seeds, one run each."""
-    from wpmec_sim.metrics import summarize
+def training_scenario(cfg: WpmecConfig, hp: DistralConfig) -> WpmecConfig:
+    """The scenario of the training episodes: ``cfg`` with the UAVs' initial energy drawn from
+    [start_energy_min, start_energy_max] x E_max (exploring starts).
+
+    With the scenario's [0.5, 1] and a near-uniform training policy (charging about half the
+    time refills a battery in a few slots) the replay never holds a nearly empty battery, and the
+    greedy policy, which serves much more, then drains its battery without having learned what
+    (10c) costs. Validation and evaluation run ``cfg`` itself.
+    """
+    return cfg.replace(uav__initial_energy_min=hp.start_energy_min,
+                       uav__initial_energy_max=hp.start_energy_max)
+
+
+def validate_greedy(cfg, agent, hp, scheduler) -> dict:
+    """The greedy policy on the validation seeds (one episode each): its mean reward per slot
+    (the quantity MURAL maximises: eta / scale - lambda_u per violation, averaged over UAVs), its
+    mean efficiency (Mbit/J) and its violations per episode."""
     from ..rollout import run_headless
     policy = MuralPolicy(agent, hp, mode="greedy")
-    seeds = range(VALIDATION_SEED_BASE, VALIDATION_SEED_BASE + hp.validate_seeds)
-    return float(np.mean([summarize(run_headless(cfg, policy, scheduler, hp.slots, seed=s)[0])
-                          ["efficiency_mbit_per_j"] for s in seeds]))
+    r = cfg.reward
+    reward, eff, viol = [], [], []
+    for s in range(VALIDATION_SEED_BASE, VALIDATION_SEED_BASE + hp.validate_seeds):
+        slots = run_headless(cfg, policy, scheduler, hp.slots, seed=s)[0]
+        e = np.array([x["efficiency"] for x in slots])
+        v = np.array([x["uav_violations"] for x in slots])
+        reward.append(np.mean(e / r.efficiency_scale
+                              - r.violation_penalty * v / cfg.world.num_uavs))
+        eff.append(e.mean() / 1e6)
+        viol.append(v.sum())
+    return {"reward_per_slot": round(float(np.mean(reward)), 5),
+            "efficiency_mbit_per_j": round(float(np.mean(eff)), 4),
+            "violations": round(float(np.mean(viol)), 2)}
 
 
 def first_round_observation(env: WpmecEnv, scheduler, hp: DistralConfig) -> np.ndarray:
@@ -160,7 +187,7 @@ def _train(cfg, hp, out, seed, progress, evaluate_after, log) -> dict:
     learner = DistralLearner(agent, hp)
     policy = MuralPolicy(agent, hp, mode="sample")
     buffer = ReplayBuffer(hp.buffer_size, n_uavs, observation_size(hp))
-    env = WpmecEnv(cfg, n_envs, device_scheduler=scheduler)
+    env = WpmecEnv(training_scenario(cfg, hp), n_envs, device_scheduler=scheduler)
     writer = _tensorboard(out, log)
     bar = _progress(hp.episodes, progress)
     log_file = open(out / "training_log.csv", "w", newline="")
@@ -168,6 +195,7 @@ def _train(cfg, hp, out, seed, progress, evaluate_after, log) -> dict:
     csv_out.writeheader()
     returns: list[float] = []
     checks: list[tuple[int, float]] = []   # (episode, validation efficiency)
+    best = None                             # the selected checkpoint (select_best)
     t_start = time.perf_counter()
     t_learn, steps_at_learn, validation_s = None, 0, 0.0
     env_slots = 0
@@ -200,12 +228,15 @@ def _train(cfg, hp, out, seed, progress, evaluate_after, log) -> dict:
                     for _ in range(hp.updates_per_slot):
                         losses.append(learner.update(to_tensors(buffer.sample(rng, hp.batch_size)),
                                                      to_tensors(buffer.sample(rng, hp.batch_size))))
-            check = ""
+            check = {}
             if hp.validate_every and ((it + 1) % hp.validate_every == 0
                                       or it + 1 == hp.episodes // n_envs):
                 t_check = time.perf_counter()
-                check = round(validate_greedy(cfg, agent, hp, scheduler), 4)
-                checks.append((first + n_envs, check))
+                check = validate_greedy(cfg, agent, hp, scheduler)
+                checks.append((first + n_envs, check["efficiency_mbit_per_j"]))
+                if best is None or check["reward_per_slot"] > best["reward_per_slot"]:
+                    best = {"episode": first + n_envs, "grad_steps": learner.steps, **check,
+                            "state": copy.deepcopy(agent.state_dict())}
                 validation_s += time.perf_counter() - t_check
             wall = time.perf_counter() - t_start
             q_loss = float(np.mean([x["q_loss"] for x in losses])) if losses else float("nan")
@@ -216,7 +247,8 @@ def _train(cfg, hp, out, seed, progress, evaluate_after, log) -> dict:
                        "efficiency_mbit_per_j": ep_eff[i] / hp.slots / 1e6,
                        "uav_violations": int(ep_viol[i]), "mean_rounds": rounds / hp.slots,
                        "q_loss": q_loss, "pi0_loss": pi_loss, "grad_steps": learner.steps,
-                       "wall_s": round(wall, 3), "validation_efficiency_mbit_per_j": check}
+                       "wall_s": round(wall, 3),
+                       **{f"validation_{k}": v for k, v in check.items()}}
                 csv_out.writerow(row)
                 returns.append(float(ep_reward[i]))
                 if writer is not None:
@@ -235,8 +267,8 @@ def _train(cfg, hp, out, seed, progress, evaluate_after, log) -> dict:
     conv = convergence(returns)
     wall_at = _wall_at_episode(out / "training_log.csv", conv["episodes_to_convergence"])
     training = {
-        "wall_time_s": wall, "validation_s": validation_s, "episodes": hp.episodes, "env_slots": env_slots,
-        "env_slots_per_s": env_slots / wall, "grad_steps": learner.steps,
+        "wall_time_s": wall, "validation_s": validation_s, "episodes": hp.episodes,
+        "env_slots": env_slots, "env_slots_per_s": env_slots / wall, "grad_steps": learner.steps,
         "grad_steps_per_s": (learner.steps - steps_at_learn) / learn_wall if learn_wall else 0.0,
         "grad_steps_per_s_definition": "gradient steps (one on every Q_u + one on pi0) per "
                                        "second of wall time, from the first update on, "
@@ -244,7 +276,19 @@ def _train(cfg, hp, out, seed, progress, evaluate_after, log) -> dict:
                                        "checks excluded",
         **conv, "seconds_to_convergence": wall_at,
         "final_return_mean_last_10pct": conv["plateau_return"],
+        "validation_seeds": list(range(VALIDATION_SEED_BASE,
+                                       VALIDATION_SEED_BASE + hp.validate_seeds))
+        if hp.validate_every else [],
     }
+    if best is not None:
+        training["final_validation"] = {k: v for k, v in check.items()}
+        training["best_validation"] = {k: v for k, v in best.items() if k != "state"}
+    if hp.select_best and best is not None:
+        agent.load_state_dict(best["state"])   # the checkpoint with the best validation reward
+        training["selected"] = (f"checkpoint after episode {best['episode']} (best validation "
+                                f"reward of {len(checks)} checks)")
+    else:
+        training["selected"] = "final weights"
     card = {
         "name": out.name, "seed": seed, "num_uavs": n_uavs, "device_side": hp.device_side,
         "training": training, "config": to_dict(cfg), "hyperparameters": to_dict(hp),
