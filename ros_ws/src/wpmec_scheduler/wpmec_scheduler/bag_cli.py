@@ -24,10 +24,11 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 import os
+import signal
 import struct
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -322,6 +323,7 @@ class PlayStats:
     slots: int = 0
     missed: int = 0                    # lockstep slots whose decisions did not come in time
     resent: int = 0                    # lockstep: states sent again (see PlayOptions.resend)
+    interrupted: bool = False          # stopped by SIGINT / SIGTERM
     per_topic: dict = field(default_factory=dict)
 
     def line(self) -> str:
@@ -330,7 +332,8 @@ class PlayStats:
                 f'{self.messages / w:.0f} msg/s, {self.bytes / 1e6 / w:.1f} MB/s'
                 + (f'; {self.slots} slots, {self.missed} without decisions in time'
                    + (f', {self.resent} states sent again' if self.resent else '')
-                   if self.slots else ''))
+                   if self.slots else '')
+                + (' (interrupted)' if self.interrupted else ''))
 
 
 class PlayError(RuntimeError):
@@ -362,6 +365,7 @@ class Player:
         self.infos = have
         if opt.timing not in ('log', 'sim'):
             raise ValueError(f"timing must be 'log' or 'sim', not {opt.timing!r}")
+        self.stop_signal = None
         self.need_slot = (opt.start_slot is not None or opt.end_slot is not None
                           or opt.timing == 'sim' or opt.lockstep or self.synth_clock)
 
@@ -381,9 +385,16 @@ class Player:
     def _setup(self):
         import rclpy
         T = _T()
+        from rclpy.signals import SignalHandlerOptions
         self.ctx = rclpy.Context()
         kw = {} if self.opt.domain_id is None else {'domain_id': self.opt.domain_id}
-        rclpy.init(context=self.ctx, **kw)
+        # SIGINT / SIGTERM stop the playback between two messages (our handlers: rclpy's would
+        # only shut down its default context, not this one).
+        self._old_handlers = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old_handlers[sig] = signal.signal(sig, self._on_signal)
+        rclpy.init(context=self.ctx, signal_handler_options=SignalHandlerOptions.NO, **kw)
         self.node = rclpy.create_node('wpmec_bag_player', context=self.ctx)
         from rclpy.executors import SingleThreadedExecutor
         self.executor = SingleThreadedExecutor(context=self.ctx)
@@ -403,6 +414,20 @@ class Player:
             for name, cb in ((T.DEVICE_DECISION, self._on_devices), (T.UAV_DECISION, self._on_uavs)):
                 t = T.topic(name)
                 self.node.create_subscription(t.msg_class, t.name, cb, t.qos)
+
+    def _on_signal(self, signum, _frame):
+        self.stop_signal = signum
+
+    def _stopped(self) -> bool:
+        import rclpy
+        return self.stop_signal is not None or not rclpy.ok(context=self.ctx)
+
+    def _sleep_until(self, target: float) -> None:
+        while not self._stopped():
+            delay = target - time.monotonic()
+            if delay <= 0:
+                return
+            time.sleep(min(delay, 0.05))
 
     def _on_devices(self, msg):
         from wpmec_msgs_py.contract import ContractError, DeviceDecisionMsg
@@ -464,6 +489,8 @@ class Player:
             missing = self._waiting_for()
             if not missing:
                 break
+            if self._stopped():
+                raise KeyboardInterrupt
             if time.monotonic() > end:
                 raise PlayError('timed out waiting: ' + '; '.join(missing))
             self.executor.spin_once(timeout_sec=0.05)
@@ -494,73 +521,80 @@ class Player:
             yield m.topic, m.data, m.log_time_ns, slot
 
     def run(self) -> PlayStats:
-        import rclpy
+        """Wait for the subscribers (as asked), play, wait for their acknowledgements."""
         from rclpy.duration import Duration
-        from rclpy.serialization import serialize_message
-        T = _T()
-        self._setup()
         stats = PlayStats()
+        t_start = time.monotonic()
         try:
-            self._wait_for_subscribers()
-            rate = self.opt.rate
-            t_start = time.monotonic()
-            while True:
-                first_log = first_slot = None
-                iter_start = time.monotonic()
-                clock_slot = None
-                pending = None   # lockstep: the slot whose decisions we wait for
-                for topic, data, log_ns, slot in self._selection():
-                    if not rclpy.ok(context=self.ctx):
-                        raise KeyboardInterrupt
-                    if pending is not None and slot is not None and slot > pending[0]:
-                        self._wait_decisions(*pending, stats)
-                        pending = None
-                    if rate > 0 and not self.opt.lockstep:
-                        if self.opt.timing == 'log':
-                            first_log = log_ns if first_log is None else first_log
-                            target = iter_start + (log_ns - first_log) / 1e9 / rate
-                        else:
-                            first_slot = slot if first_slot is None else first_slot
-                            target = iter_start + ((slot or 0) - (first_slot or 0)) \
-                                * self.period / rate
-                        delay = target - time.monotonic()
-                        if delay > 0:
-                            time.sleep(delay)
-                    if self.synth_clock and slot is not None and \
-                            (clock_slot is None or slot > clock_slot):
-                        from rosgraph_msgs.msg import Clock
-                        from wpmec_msgs_py.tables import slot_to_stamp
-                        self.pubs[T.CLOCK].publish(
-                            serialize_message(Clock(clock=slot_to_stamp(slot, self.period))))
-                        clock_slot = slot
-                    self.pubs[topic].publish(data)
-                    stats.messages += 1
-                    stats.bytes += len(data)
-                    stats.per_topic[topic] = stats.per_topic.get(topic, 0) + 1
-                    if self.opt.lockstep and topic == T.STATE and slot is not None:
-                        pending = (slot, data)
-                        stats.slots += 1
-                if pending is not None:
-                    self._wait_decisions(*pending, stats)
-                if not self.opt.loop:
-                    break
+            try:
+                self._setup()
+                self._wait_for_subscribers()
+                t_start = time.monotonic()
+                self._play(stats)
+            except KeyboardInterrupt:
+                if self.stop_signal is None:
+                    raise
+                stats.interrupted = True
             stats.wall_s = time.monotonic() - t_start
-            end = time.monotonic() + self.opt.ack_timeout
+            timeout = min(self.opt.ack_timeout, 1.0) if stats.interrupted else self.opt.ack_timeout
+            end = time.monotonic() + timeout
             for pub in self.pubs.values():
                 pub.wait_for_all_acked(Duration(seconds=max(0.0, end - time.monotonic())))
         finally:
             if not stats.wall_s:
-                stats.wall_s = time.monotonic() - t_start if 't_start' in locals() else 0.0
+                stats.wall_s = time.monotonic() - t_start
             self._teardown()
         return stats
 
+    def _play(self, stats: PlayStats) -> None:
+        from rclpy.serialization import serialize_message
+        from rosgraph_msgs.msg import Clock
+        from wpmec_msgs_py.tables import slot_to_stamp
+        T = _T()
+        rate = self.opt.rate
+        while True:
+            first_log = first_slot = None
+            iter_start = time.monotonic()
+            clock_slot = None
+            pending = None   # lockstep: (slot, state) whose decisions we wait for
+            for topic, data, log_ns, slot in self._selection():
+                if self._stopped():
+                    raise KeyboardInterrupt
+                if pending is not None and slot is not None and slot > pending[0]:
+                    self._wait_decisions(*pending, stats)
+                    pending = None
+                if rate > 0 and not self.opt.lockstep:
+                    if self.opt.timing == 'log':
+                        first_log = log_ns if first_log is None else first_log
+                        target = iter_start + (log_ns - first_log) / 1e9 / rate
+                    else:
+                        first_slot = slot if first_slot is None else first_slot
+                        target = iter_start + ((slot or 0) - (first_slot or 0)) \
+                            * self.period / rate
+                    self._sleep_until(target)
+                if self.synth_clock and slot is not None and \
+                        (clock_slot is None or slot > clock_slot):
+                    self.pubs[T.CLOCK].publish(
+                        serialize_message(Clock(clock=slot_to_stamp(slot, self.period))))
+                    clock_slot = slot
+                self.pubs[topic].publish(data)
+                stats.messages += 1
+                stats.bytes += len(data)
+                stats.per_topic[topic] = stats.per_topic.get(topic, 0) + 1
+                if self.opt.lockstep and topic == T.STATE and slot is not None:
+                    pending = (slot, data)
+                    stats.slots += 1
+            if pending is not None:
+                self._wait_decisions(*pending, stats)
+            if not self.opt.loop:
+                return
+
     def _wait_decisions(self, slot: int, state: bytes, stats: PlayStats) -> None:
-        import rclpy
         T = _T()
         start = sent = time.monotonic()
         while not self._decided(slot):
             now = time.monotonic()
-            if now - start > self.opt.deadline or not rclpy.ok(context=self.ctx):
+            if now - start > self.opt.deadline or self._stopped():
                 stats.missed += 1
                 if stats.missed <= 3:
                     self.log(f'slot {slot}: no final decisions within {self.opt.deadline} s')
@@ -573,11 +607,16 @@ class Player:
 
     def _teardown(self) -> None:
         import rclpy
+        for sig, old in getattr(self, '_old_handlers', {}).items():
+            signal.signal(sig, old)
         try:
-            self.executor.shutdown()
-            self.node.destroy_node()
+            if hasattr(self, 'executor'):
+                self.executor.shutdown()
+            if hasattr(self, 'node'):
+                self.node.destroy_node()
         finally:
-            rclpy.try_shutdown(context=self.ctx)
+            if hasattr(self, 'ctx'):
+                rclpy.try_shutdown(context=self.ctx)
 
 
 def play_bag(bag: Bag | str | os.PathLike, opt: PlayOptions, **kw) -> PlayStats:
@@ -910,7 +949,6 @@ def whatif(bag_path: str | os.PathLike, out_dir: str | os.PathLike, *, algorithm
     """Play the recorded states of a bag in lockstep into a live device_scheduler and policy
     (``algorithm``, default: the bag's), record their decisions into ``out_dir/bag``. Returns
     (run A, run B, play stats)."""
-    import signal
     from .graph import Graph, RunOptions, free_domain_id
     T = _T()
     bag = open_bag(bag_path)

@@ -23,7 +23,6 @@ import signal
 import sys
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -144,18 +143,33 @@ class RecorderNode(Node):
         self.writer.add_topic(t.name, t.type_name, qos, th)
         self._registered.add(t.name)
 
-    def _callback(self, t: T.Topic):
-        name = t.name
-        write = self.writer.write
+    def _record(self, t: T.Topic, data: bytes, info: dict) -> None:
+        now = time.time_ns()
+        if t.name not in self._registered:
+            self._register(t)
+        self.writer.write(t.name, data, now, info.get("source_timestamp") or now)
+        self.received += 1
 
+    def _callback(self, t: T.Topic):
         def on_message(data: bytes, info: dict) -> None:
-            now = time.time_ns()
-            if name not in self._registered:
-                self._register(t)
-            write(name, data, now, info.get("source_timestamp") or now)
-            self.received += 1
+            self._record(t, data, info)
+            self._drain()
             self.last_receive = time.monotonic()
         return on_message
+
+    def _drain(self, most: int = 64) -> None:
+        """Take what else has arrived (up to ``most`` per topic) before going back to the
+        executor: its per-message bookkeeping (wait set, task, handler) costs more than recording
+        a message, and a slot's messages come in bursts. Bounded, so that timers and a stop
+        request still get their turn under a continuous stream."""
+        for t in self.topics:
+            sub = self.subscriptions_by_topic[t.name]
+            for _ in range(most):
+                with sub.handle:
+                    got = sub.handle.take_message(sub.msg_type, True)
+                if got is None:
+                    break
+                self._record(t, *got)
 
     # -- closing --------------------------------------------------------------------------------
     def close(self) -> None:
