@@ -3,9 +3,15 @@
 
 It subscribes *raw* (the serialized CDR bytes, nothing is deserialized) to every topic it records,
 with the topic's QoS from the registry (``wpmec_msgs_py.topics``; history at least QOS_DEPTH),
-and writes each message with
-:class:`wpmec_sim.bag.BagWriter`: log time = receive time, publish time = the DDS source
-timestamp. A topic's bag entry (MCAP channel + metadata.yaml) is created when its first publisher
+and writes each message with :class:`wpmec_sim.bag.BagWriter`: log time = the middleware's
+receive timestamp, publish time = the DDS source timestamp.
+
+It does not wake an rclpy executor per message (about 0.5 ms of CPU each time, more than
+recording a message costs): every ``poll_period`` it takes what has arrived on every topic
+directly (a few microseconds per empty topic), and it spins the executor only a few times a
+second, for its parameter services. Reliable delivery is unaffected: the middleware acknowledges
+and queues (history QOS_DEPTH) in its own threads; and since the log time is the receive
+timestamp, not the take time, polling costs the bag no time accuracy. A topic's bag entry (MCAP channel + metadata.yaml) is created when its first publisher
 is discovered or its first message arrives, with the offered QoS profiles and the type hash the
 publishers announce (``get_publishers_info_by_topic``), as rosbag2 stores them; a topic that never
 had a publisher is not in the bag. ``custom_data`` carries the run's scenario (YAML), algorithm
@@ -30,6 +36,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 from wpmec_msgs_py import topics as T
+from wpmec_msgs_py.topics import QOS_DEPTH
 
 from .bag import BagError, BagWriter, qos_from_endpoints, type_hash
 from .config import ConfigError, param
@@ -57,6 +64,8 @@ class RecorderParams:
                           "custom_data")
     drain_s: float = param(0.3, "at SIGINT/SIGTERM, keep recording until nothing arrived for "
                            "this long (bounded by 10x), then close", ge=0, le=60, unit="s")
+    poll_period: float = param(0.005, "how often to take what has arrived (log times are the "
+                               "middleware's receive times either way)", gt=0, le=1, unit="s")
 
 
 def resolve_topics(spec: str, num_uavs: int) -> list[T.Topic]:
@@ -120,7 +129,6 @@ class RecorderNode(Node):
         for t in self.topics:
             self.subscriptions_by_topic[t.name] = self.create_subscription(
                 t.msg_class, t.name, self._callback(t), reader_qos(t), raw=True)
-        self._discovery = self.create_timer(0.1, self._discover)
         self.get_logger().info(f"recording {len(self.topics)} topics into {self.writer.bag_dir}")
 
     # -- topics ---------------------------------------------------------------------------------
@@ -144,24 +152,24 @@ class RecorderNode(Node):
         self._registered.add(t.name)
 
     def _record(self, t: T.Topic, data: bytes, info: dict) -> None:
-        now = time.time_ns()
+        received = info.get("received_timestamp") or time.time_ns()
         if t.name not in self._registered:
             self._register(t)
-        self.writer.write(t.name, data, now, info.get("source_timestamp") or now)
+        self.writer.write(t.name, data, received, info.get("source_timestamp") or received)
         self.received += 1
+        self.last_receive = time.monotonic()
 
     def _callback(self, t: T.Topic):
+        # Messages the executor takes (when it spins for the parameter services) are recorded
+        # like the polled ones.
         def on_message(data: bytes, info: dict) -> None:
             self._record(t, data, info)
-            self._drain()
-            self.last_receive = time.monotonic()
         return on_message
 
-    def _drain(self, most: int = 64) -> None:
-        """Take what else has arrived (up to ``most`` per topic) before going back to the
-        executor: its per-message bookkeeping (wait set, task, handler) costs more than recording
-        a message, and a slot's messages come in bursts. Bounded, so that timers and a stop
-        request still get their turn under a continuous stream."""
+    def poll(self, most: int = QOS_DEPTH) -> int:
+        """Take and record what has arrived on every topic (up to ``most`` each); returns how
+        many messages that was."""
+        n = 0
         for t in self.topics:
             sub = self.subscriptions_by_topic[t.name]
             for _ in range(most):
@@ -170,6 +178,8 @@ class RecorderNode(Node):
                 if got is None:
                     break
                 self._record(t, *got)
+                n += 1
+        return n
 
     # -- closing --------------------------------------------------------------------------------
     def close(self) -> None:
@@ -197,13 +207,23 @@ def main(args=None):
         node = RecorderNode()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
+        period = node.params.poll_period
+        next_spin = 0.0
         while stop["signal"] is None and rclpy.ok():
-            executor.spin_once(timeout_sec=0.05)
+            if not node.poll():
+                time.sleep(period)
+            now = time.monotonic()
+            if now >= next_spin:     # discovery of new publishers, parameter services
+                node._discover()
+                executor.spin_once(timeout_sec=0)
+                next_spin = now + 0.1
         drain, stopped = node.params.drain_s, time.monotonic()
         end = stopped + 10 * drain
         while time.monotonic() < end and \
                 time.monotonic() - max(stopped, node.last_receive) < drain:
-            executor.spin_once(timeout_sec=min(0.02, drain))
+            if not node.poll():
+                time.sleep(min(period, drain))
+        node.poll()
     except ConfigError as exc:
         print(f"recorder: invalid parameter: {exc}", file=sys.stderr)
         code = 2
