@@ -45,7 +45,9 @@ def cmd_run(args) -> int:
         from .run_graph import run_graph
         return run_graph(args, scenario_from_args(args), _run_dir(args.name, args.algorithm))
     from .algorithms import make_algorithm
+    from .policy import single_thread_inference
     from .rollout import run_headless, summarize_envs
+    single_thread_inference()
     from wpmec_sim.metrics import format_summary
     cfg = scenario_from_args(args)
     policy, device_scheduler = make_algorithm(args.algorithm, cfg, args.model)
@@ -127,6 +129,8 @@ def build_parser() -> argparse.ArgumentParser:
     from .introspect import add_introspection_parsers; add_introspection_parsers(sub)
     from .bag_cli import add_bag_parser
     add_bag_parser(sub)
+    from .experiments import add_experiments_parser
+    add_experiments_parser(sub)
     return p
 
 

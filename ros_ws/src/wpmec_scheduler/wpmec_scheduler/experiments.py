@@ -67,8 +67,8 @@ def point_config(base: WpmecConfig, sweeps: dict, p: Point) -> WpmecConfig:
 
 def run_point(base: dict, sweeps: dict, p: Point) -> dict:
     """One headless run (in a worker process): the row of runs.csv."""
-    import torch
-    torch.set_num_threads(1)
+    from .policy import single_thread_inference
+    single_thread_inference()
     from .algorithms import make_algorithm
     from .rollout import run_headless
     from wpmec_sim.config import make_config
@@ -120,6 +120,8 @@ def run_sweeps(base: WpmecConfig, algorithms: list[str], sweeps: dict, seeds: in
 def time_per_slot(base: WpmecConfig, algorithms: list[str], values: list[int],
                   slots: int) -> list[dict]:
     """Execution time per slot (alternation: tau* + policy) against M, one process, in turn."""
+    from .policy import single_thread_inference
+    single_thread_inference()
     from .algorithms import make_algorithm
     from .rollout import run_headless
     out = []

@@ -25,5 +25,13 @@ class UavPolicy(Protocol):
         """Beta and waypoints for every UAV of every environment, (N, U) and (N, U, 2)."""
 
 
+def single_thread_inference() -> None:
+    """Run torch inference on one thread. The policy networks are small: on this project's
+    2-core machines a second intra-op thread made a MURAL slot 30x slower under load (111 ms
+    against 3.5 ms), and several processes (nodes, experiment workers) share the cores anyway."""
+    import torch
+    torch.set_num_threads(1)
+
+
 def seeded_rng(seed: int | None) -> np.random.Generator:
     return np.random.default_rng(0 if seed is None else seed)

@@ -20,6 +20,7 @@ from wpmec_sim.ros_params import declare_dataclass, read_dataclass
 from .alternation import PolicyRole
 from .algorithms import algorithm_names, make_algorithm
 from .node_common import declare_scenario, run_node
+from .policy import single_thread_inference
 
 
 @dataclass(frozen=True)
@@ -38,6 +39,7 @@ class PolicyNode(Node):
         self.params = read_dataclass(self, PolicyParams, "policy.")
         validate(self.params)
         self.T = self.cfg.world.slot_length
+        single_thread_inference()
         try:
             policy, _ = make_algorithm(self.params.algorithm, self.cfg, self.params.model_dir or None)
         except (ValueError, OSError) as exc:
