@@ -20,9 +20,14 @@ def graph_slots(graph, tmp_path, timeout=120):
     return json.loads((tmp_path / "summary.json").read_text())
 
 
-@pytest.mark.parametrize("algorithm", ["greedy", "random"])
-def test_graph_matches_headless_slot_for_slot(start_graph, tmp_path, algorithm):
-    cfg = make_config(overrides=["world.num_devices=20", "world.seed=3"])
+@pytest.mark.parametrize("algorithm, overrides", [
+    ("mural", []),                        # the default scenario with the committed model
+    ("oo", ["world.num_devices=20", "world.seed=3"]),
+    ("greedy", ["world.num_devices=20", "world.seed=3"]),
+    ("random", ["world.num_devices=20", "world.seed=3"]),
+])
+def test_graph_matches_headless_slot_for_slot(start_graph, tmp_path, algorithm, overrides):
+    cfg = make_config(overrides=overrides)
     graph = start_graph(cfg, algorithm=algorithm, slots=40, visualization=False)
     doc = graph_slots(graph, tmp_path)
     assert doc["summary"]["missed_total"] == 0

@@ -64,5 +64,5 @@ policy:
       efficiency_scale: 10000000.0
       violation_penalty: 1.0
     policy:
-      algorithm: greedy
+      algorithm: mural
       model_dir: ''

@@ -103,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Run a scenario for --slots slots and write "
                        "runs/<name>/summary.json (the summary and the per-slot metrics).")
     add_scenario_options(r)
-    r.add_argument("--algorithm", default="greedy", choices=algorithm_names(),
+    r.add_argument("--algorithm", default="mural", choices=algorithm_names(),
                    help="UAV policy and device side (default: %(default)s)")
     r.add_argument("--model", metavar="DIR", help="model directory for a learned algorithm")
     r.add_argument("--slots", type=int, default=300, help="slots to run (default: %(default)s)")

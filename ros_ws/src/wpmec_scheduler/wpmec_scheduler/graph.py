@@ -37,7 +37,7 @@ RECORDER = NodeSpec("wpmec_sim", "recorder", "recorder", "wpmec_sim.recorder_nod
 
 @dataclass(frozen=True)
 class RunOptions:
-    algorithm: str = "greedy"
+    algorithm: str = "mural"
     device_side: str = ""      # "" = the algorithm's own (algorithms.ALGORITHMS)
     model_dir: str = ""
     rate: float = 0.0

@@ -26,7 +26,7 @@ from .policy import single_thread_inference
 @dataclass(frozen=True)
 class PolicyParams:
     """The policy node's own parameters."""
-    algorithm: str = param("greedy", "UAV-side algorithm (model.md section 8)",
+    algorithm: str = param("mural", "UAV-side algorithm (model.md section 8)",
                            choices=tuple(algorithm_names()))
     model_dir: str = param("", "model directory of a learned algorithm ('' = its default)")
 

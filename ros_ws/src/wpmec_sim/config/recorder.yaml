@@ -9,7 +9,7 @@ recorder:
   ros__parameters:
     num_uavs: 4
     bag_dir: ''
-    algorithm: greedy
+    algorithm: mural
     device_side: mural
     scenario: "world:\n  area_side: 1000.0\n  street_spacing: 100.0\n  num_devices:\
       \ 40\n  num_uavs: 4\n  num_aps: 4\n  ap_height: 5.0\n  laser_position:\n  -\
