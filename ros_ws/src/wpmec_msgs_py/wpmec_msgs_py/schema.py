@@ -124,7 +124,7 @@ METRICS_FIELDS: tuple[tuple[str, str], ...] = (
     ('harvested_devices', 'energy harvested by the devices this slot, J'),
     ('harvested_uavs', 'energy harvested by the UAVs this slot, J'),
     ('wasted_devices', 'harvested energy that did not fit the device batteries this slot, J'),
-    ('uav_violations', 'UAVs that could not pay for their flight this slot (count)'),
+    ('uav_violations', 'UAVs asked to serve that could not pay for it: forced to charge, (10c) violated (count)'),
     ('device_shortfalls', 'devices that ran a phase at a reduced fraction this slot (count)'),
     ('n_starved', 'devices no tau could satisfy this slot (count)'),
     ('infeasible', '1 if the devices had no common feasible tau this slot, else 0'),

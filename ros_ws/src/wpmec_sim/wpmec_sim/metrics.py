@@ -91,7 +91,9 @@ def format_summary(summary: dict, title: str = "") -> str:
                        ("missed_total", "deadline misses"),
                        ("mean_rounds", "mean alternation rounds")):
         if key in summary:
-            lines.append(f"  {label:<27}{summary[key]}")
+            value = summary[key]
+            lines.append(f"  {label:<27}{value:.2f}" if isinstance(value, float)
+                         else f"  {label:<27}{value}")
     if "mean_decision_latency_ms" in summary:
         lines.append(f"  mean decision latency      {summary['mean_decision_latency_ms']:.3f} ms")
     return "\n".join(lines)
