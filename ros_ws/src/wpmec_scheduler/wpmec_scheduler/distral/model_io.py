@@ -2,8 +2,9 @@
 
 A model directory holds
 
-- ``weights.pt``: ``DistralAgent.state_dict()`` written by ``torch.save``: tensors only;
-- ``card.json``: ``format`` (``wpmec-model/1``), ``algorithm`` (``mural``), the observation
+- ``weights.pt``: the agent's ``state_dict()`` written by ``torch.save``: tensors only;
+- ``card.json``: ``format`` (``wpmec-model/1``), ``algorithm`` (``mural``, or the learned
+  baselines ``team`` and ``scr``, which share the format and the loader), the observation
   encoding tag, the full scenario configuration, the hyperparameters, the seed, the training
   wall time, episodes to convergence, the evaluation, library versions;
 - ``training_log.csv`` and ``training_curve.png`` (written by ``train.py``, not needed to load).
@@ -42,21 +43,43 @@ class ModelError(ConfigError):
     """
 
 
-def save_model(out_dir: str | Path, agent: DistralAgent, card: dict) -> Path:
+ALGORITHMS = ("mural", "team", "scr")   # the learned UAV sides that write model directories
+
+
+def make_agent(algorithm: str, num_uavs: int, hp: DistralConfig):
+    """The (untrained) networks of a learned algorithm: MURAL's Distral agent, or the TEAM / SCR
+    DQN baselines (baselines/team.py, baselines/scr.py), on the same hyperparameters."""
+    if algorithm == "mural":
+        return DistralAgent(num_uavs, hp)
+    if algorithm == "team":
+        from ..baselines.team import TeamAgent
+        return TeamAgent(num_uavs, hp)
+    if algorithm == "scr":
+        from ..baselines.scr import ScrAgent
+        return ScrAgent(num_uavs, hp)
+    raise ValueError(f"algorithm {algorithm!r}: expected one of {', '.join(ALGORITHMS)}")
+
+
+def save_model(out_dir: str | Path, agent, card: dict, algorithm: str = ALGORITHM) -> Path:
     """Write ``weights.pt`` and ``card.json`` (format, algorithm and observation tags added)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     torch.save(agent.state_dict(), out / WEIGHTS)
-    full = {"format": FORMAT, "algorithm": ALGORITHM, "observation": OBSERVATION, **card}
+    full = {"format": FORMAT, "algorithm": algorithm, "observation": OBSERVATION, **card}
     (out / CARD).write_text(json.dumps(full, indent=1, sort_keys=False) + "\n")
     return out
 
 
-def read_card(model_dir: str | Path) -> dict:
+def _alg_option(algorithm: str) -> str:
+    return "" if algorithm == "mural" else f" --algorithm {algorithm}"
+
+
+def read_card(model_dir: str | Path, algorithm: str = ALGORITHM) -> dict:
     """The card of a model directory, checked for this project's format and algorithm."""
     d = Path(model_dir)
     if not d.is_dir():
-        raise ModelError(f"{d}: no such model directory")
+        raise ModelError(f"{d}: no such model directory (train one with "
+                         f"`wpmec train{_alg_option(algorithm)} --out {d}`; one model per U)")
     path = d / CARD
     if not path.is_file():
         raise ModelError(f"{d}: not a model directory (no {CARD}); train one with `wpmec train`")
@@ -67,9 +90,9 @@ def read_card(model_dir: str | Path) -> dict:
     if not isinstance(card, dict) or card.get("format") != FORMAT:
         got = card.get("format") if isinstance(card, dict) else type(card).__name__
         raise ModelError(f"{path}: not a wpmec model card (format {got!r}, expected {FORMAT!r})")
-    if card.get("algorithm") != ALGORITHM:
+    if card.get("algorithm") != algorithm:
         raise ModelError(f"{path}: a model of algorithm {card.get('algorithm')!r}, expected "
-                         f"{ALGORITHM!r}")
+                         f"{algorithm!r}")
     if card.get("observation") != OBSERVATION:
         raise ModelError(f"{path}: observation encoding {card.get('observation')!r}, this code "
                          f"reads {OBSERVATION!r}")
@@ -116,10 +139,12 @@ def load_weights(path: Path) -> dict:
     return state
 
 
-def load_model(model_dir: str | Path, cfg: WpmecConfig | None = None):
-    """(agent, hyperparameters, card) of a model directory; ``cfg``: the scenario it must fit."""
+def load_model(model_dir: str | Path, cfg: WpmecConfig | None = None,
+               algorithm: str = ALGORITHM):
+    """(agent, hyperparameters, card) of a model directory; ``cfg``: the scenario it must fit;
+    ``algorithm``: the one its card must name (mural, team or scr)."""
     d = Path(model_dir)
-    card = read_card(d)
+    card = read_card(d, algorithm)
     where = str(d / CARD)
     hp = card_hyperparameters(card, where)
     trained = card_scenario(card, where)
@@ -127,9 +152,9 @@ def load_model(model_dir: str | Path, cfg: WpmecConfig | None = None):
     if cfg is not None and cfg.world.num_uavs != num_uavs:
         raise ModelError(f"{d}: trained for U = {num_uavs} UAVs, the scenario has U = "
                          f"{cfg.world.num_uavs} (one model per U: train one with "
-                         f"`wpmec train --uavs {cfg.world.num_uavs}`)")
+                         f"`wpmec train{_alg_option(algorithm)} --uavs {cfg.world.num_uavs}`)")
     state = load_weights(d / WEIGHTS)
-    agent = DistralAgent(num_uavs, hp)
+    agent = make_agent(algorithm, num_uavs, hp)
     try:
         agent.load_state_dict(state, strict=True)
     except RuntimeError as exc:
