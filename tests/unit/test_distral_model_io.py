@@ -96,6 +96,7 @@ class _Payload:
         return (Path.touch, (Path(self.marker),))
 
 
+@pytest.mark.filterwarnings("ignore:Detected pickle protocol")
 @pytest.mark.parametrize("how", ["torch.save", "pickle"])
 def test_refuses_a_pickle_that_carries_code_without_running_it(model_dir, tmp_path, how):
     marker = tmp_path / "pwned"
