@@ -21,7 +21,12 @@ ALGORITHMS = {
     "mural": ("mural", "mural-default"),
     "nsd": ("nsd", "mural-default"),
     "oo": ("oo", "mural-default"),
+    # the learned baselines (baselines/team.py, baselines/scr.py), one model per U like MURAL
+    "team": ("mural", "team-default"),
+    "scr": ("scr", "scr-default"),
 }
+# the algorithm whose model card a name loads (nsd and oo run MURAL's trained UAV policy)
+MODEL_ALGORITHM = {"mural": "mural", "nsd": "mural", "oo": "mural", "team": "team", "scr": "scr"}
 
 REPO_MODELS = Path(__file__).resolve().parents[4] / "models"
 
@@ -31,10 +36,11 @@ def algorithm_names() -> list[str]:
 
 
 def default_model_dir(cfg: WpmecConfig, default: str = "mural-default") -> Path:
-    """The committed model for the scenario's U: models/mural-default (U = 4) or mural-u<U>.
+    """The committed model for the scenario's U: models/<alg>-default (U = 4) or <alg>-u<U>.
 
     One model per U (distral/networks.py): the default directory when its card's U is the
-    scenario's, else models/mural-u<U> (which load_model then checks like any other).
+    scenario's, else models/<alg>-u<U> (alg = mural, team or scr; load_model then checks it
+    like any other).
     """
     import json
     base = REPO_MODELS / default
@@ -44,7 +50,8 @@ def default_model_dir(cfg: WpmecConfig, default: str = "mural-default") -> Path:
         trained_u = None
     if trained_u == cfg.world.num_uavs:
         return base
-    return REPO_MODELS / f"mural-u{cfg.world.num_uavs}"
+    prefix = default[:-len("-default")] if default.endswith("-default") else default
+    return REPO_MODELS / f"{prefix}-u{cfg.world.num_uavs}"
 
 
 def make_algorithm(name: str, cfg: WpmecConfig, model_dir: str | Path | None = None):
@@ -56,9 +63,18 @@ def make_algorithm(name: str, cfg: WpmecConfig, model_dir: str | Path | None = N
         policy = GreedyPolicy()
     elif name == "random":
         policy = RandomPolicy()
-    else:  # learned: MURAL's UAV policy, greedy in pi_u (distral/policy.py)
-        from .distral.model_io import load_model
+    else:  # learned: MURAL's UAV policy, greedy in pi_u (distral/policy.py), or TEAM / SCR
+        from .distral.model_io import ModelError, load_model
         from .distral.policy import MuralPolicy
-        agent, hp, _ = load_model(model_dir or default_model_dir(cfg, default), cfg)
+        alg = MODEL_ALGORITHM[name]
+        if model_dir is None:
+            model_dir = default_model_dir(cfg, default)
+            if not Path(model_dir).is_dir():
+                train = "wpmec train" + ("" if alg == "mural" else f" --algorithm {alg}")
+                raise ModelError(f"{model_dir}: no such model directory: algorithm {name!r} "
+                                 f"has no model for U = {cfg.world.num_uavs} (train "
+                                 f"it with `{train} --uavs {cfg.world.num_uavs} --out "
+                                 f"{model_dir}`, or pass a model directory)")
+        agent, hp, _ = load_model(model_dir, cfg, alg)
         policy = MuralPolicy(agent, hp, mode="greedy", name=name)
     return policy, make_device_scheduler(side)

@@ -44,14 +44,20 @@ def _stats(values) -> dict:
 
 
 def evaluate(cfg: WpmecConfig, mural_policy, device_side: str, seeds: list[int],
-             slots: int) -> dict:
-    """Scores of MURAL, random and greedy on ``seeds`` (see the module docstring)."""
+             slots: int, name: str = "mural", baseline_side: str | None = None) -> dict:
+    """Scores of MURAL (or the learned baseline ``name``: team, scr), random and greedy on
+    ``seeds`` (see the module docstring). ``baseline_side``: the device side of random and greedy
+    when it is not ``device_side`` (SCR runs its own; random and greedy keep MURAL's)."""
     from ..algorithms import make_algorithm
     scheduler = make_device_scheduler(device_side)
-    policies = {"mural": mural_policy,
+    other = scheduler if baseline_side in (None, device_side) else make_device_scheduler(
+        baseline_side)
+    learned = name
+    policies = {name: mural_policy,
                 "random": make_algorithm("random", cfg)[0],
                 "greedy": make_algorithm("greedy", cfg)[0]}
-    runs = {name: run_seeds(cfg, p, scheduler, seeds, slots) for name, p in policies.items()}
+    runs = {n: run_seeds(cfg, p, scheduler if n == name else other, seeds, slots)
+            for n, p in policies.items()}
     table = {}
     for name, summaries in runs.items():
         row = {}
@@ -59,12 +65,33 @@ def evaluate(cfg: WpmecConfig, mural_policy, device_side: str, seeds: list[int],
             row[key] = _stats([s[key] * factor for s in summaries])
         table[name] = row
     paired = {}
-    for name in ("mural", "random"):
-        paired[name] = {key: _stats(np.subtract(table[name][key]["per_seed"],
-                                                table["greedy"][key]["per_seed"]))
-                        for key in METRICS}
+    for n in (learned, "random"):
+        paired[n] = {key: _stats(np.subtract(table[n][key]["per_seed"],
+                                             table["greedy"][key]["per_seed"]))
+                     for key in METRICS}
     return {"seeds": [int(s) for s in seeds], "slots": int(slots), "device_side": device_side,
             "mural_mode": getattr(mural_policy, "mode", "greedy"), "scores": table,
+            "minus_greedy": paired, "markdown": markdown_table(table, paired, seeds, slots)}
+
+
+def evaluate_algorithms(cfg: WpmecConfig, names: list[str], seeds: list[int],
+                        slots: int) -> dict:
+    """Every algorithm of ``names`` as the registry builds it (``make_algorithm``: its own device
+    side and committed model) on ``seeds``: the table of model.md section 8, paired against
+    greedy when greedy is among them."""
+    from ..algorithms import make_algorithm
+    table = {}
+    for n in names:
+        policy, scheduler = make_algorithm(n, cfg)
+        summaries = run_seeds(cfg, policy, scheduler, seeds, slots)
+        table[n] = {key: _stats([s[key] * f for s in summaries]) for key, (_, f) in
+                    METRICS.items()}
+    paired = {}
+    if "greedy" in table:
+        paired = {n: {key: _stats(np.subtract(table[n][key]["per_seed"],
+                                              table["greedy"][key]["per_seed"]))
+                      for key in METRICS} for n in table if n != "greedy"}
+    return {"seeds": [int(s) for s in seeds], "slots": int(slots), "scores": table,
             "minus_greedy": paired, "markdown": markdown_table(table, paired, seeds, slots)}
 
 

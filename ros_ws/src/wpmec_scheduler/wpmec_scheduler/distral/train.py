@@ -18,6 +18,12 @@ from [start_energy_min, start_energy_max] (``training_scenario``: exploring star
 ``torch.manual_seed``, one ``numpy.random.Generator`` for replay batches and the policy's
 exploration, ``torch.use_deterministic_algorithms`` and a fixed thread count.
 
+The same loop trains the two learned baselines of model.md section 8 (``algorithm``, ``wpmec
+train --algorithm team|scr``; ``baselines/team.py``, ``baselines/scr.py``): only the agent, its
+update, its per-slot reward and (SCR) the device side change; episodes, seeds, environments,
+replay, batch, learning rate, networks, exploration sampler, validation and checkpoint selection
+are MURAL's ``DistralConfig``, the same budget.
+
 Output directory: ``weights.pt``, ``card.json`` (see ``model_io.py``), ``training_log.csv`` (one
 row per episode), ``training_curve.png``. TensorBoard events are written too if
 ``torch.utils.tensorboard`` imports (it needs the tensorboard package, which this project does not
@@ -48,7 +54,7 @@ from ..device_side import make_device_scheduler
 from .agent import DistralAgent, DistralLearner, to_tensors
 from .config import DistralConfig
 from .evaluate import evaluate
-from .model_io import save_model
+from .model_io import ALGORITHMS, make_agent, save_model
 from .observation import encode, observation_size
 from .policy import MuralPolicy
 from .replay import ReplayBuffer
@@ -79,10 +85,11 @@ def training_scenario(cfg: WpmecConfig, hp: DistralConfig) -> WpmecConfig:
                        uav__initial_energy_max=hp.start_energy_max)
 
 
-def validate_greedy(cfg, agent, hp, scheduler) -> dict:
+def validate_greedy(cfg, agent, hp, scheduler, slot_reward=None) -> dict:
     """The greedy policy on the validation seeds (one episode each): its mean reward per slot
-    (the quantity MURAL maximises: eta / scale - lambda_u per violation, averaged over UAVs), its
-    mean efficiency (Mbit/J) and its violations per episode."""
+    (the quantity MURAL maximises: eta / scale - lambda_u per violation, averaged over UAVs; a
+    baseline's own reward, ``slot_reward(slot_metrics, cfg)``, when given), its mean efficiency
+    (Mbit/J) and its violations per episode."""
     from ..rollout import run_headless
     policy = MuralPolicy(agent, hp, mode="greedy")
     r = cfg.reward
@@ -91,8 +98,11 @@ def validate_greedy(cfg, agent, hp, scheduler) -> dict:
         slots = run_headless(cfg, policy, scheduler, hp.slots, seed=s)[0]
         e = np.array([x["efficiency"] for x in slots])
         v = np.array([x["uav_violations"] for x in slots])
-        reward.append(np.mean(e / r.efficiency_scale
-                              - r.violation_penalty * v / cfg.world.num_uavs))
+        if slot_reward is None:
+            reward.append(np.mean(e / r.efficiency_scale
+                                  - r.violation_penalty * v / cfg.world.num_uavs))
+        else:
+            reward.append(np.mean([slot_reward(x, cfg) for x in slots]))
         eff.append(e.mean() / 1e6)
         viol.append(v.sum())
     return {"reward_per_slot": round(float(np.mean(reward)), 5),
@@ -104,6 +114,27 @@ def first_round_observation(env: WpmecEnv, scheduler, hp: DistralConfig) -> np.n
     """s' as the next slot's round 1 sees it (tau against the loiter decision, alternation.py)."""
     devices = DeviceSchedulerRole(env.config, scheduler).start_slot(env.state)
     return encode(env.state, devices, env.config, hp)
+
+
+def algorithm_spec(algorithm: str, n_uavs: int, hp: DistralConfig) -> dict:
+    """What differs between the learned algorithms: agent, learner, device side, per-slot reward
+    (``rewards(env, env_rewards, cfg) -> (N, U)``; MURAL: the env's (19)-(20)) and the reward
+    the validation checks select on. Everything else is the shared loop below."""
+    agent = make_agent(algorithm, n_uavs, hp)
+    if algorithm == "mural":
+        return {"agent": agent, "learner": DistralLearner(agent, hp),
+                "device_side": hp.device_side, "rewards": None, "slot_reward": None}
+    if algorithm == "team":
+        from ..baselines import team
+        return {"agent": agent, "learner": team.make_learner(agent, hp),
+                "device_side": hp.device_side, "rewards": team.team_rewards,
+                "slot_reward": team.team_validation_reward}
+    if algorithm == "scr":
+        from ..baselines import scr
+        side = "scr" if hp.device_side == "mural" else hp.device_side  # fallback stays fallback
+        return {"agent": agent, "learner": scr.make_learner(agent, hp), "device_side": side,
+                "rewards": scr.scr_rewards, "slot_reward": scr.scr_validation_reward}
+    raise ValueError(f"algorithm {algorithm!r}: expected one of {', '.join(ALGORITHMS)}")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -161,8 +192,10 @@ def convergence(returns) -> dict:
 # ----------------------------------------------------------------------------------------------
 
 def train(cfg: WpmecConfig, hp: DistralConfig, out: str | Path, *, progress: bool = True,
-          evaluate_after: bool = True, log=print) -> dict:
-    """Train, write the model directory ``out`` and return its card."""
+          evaluate_after: bool = True, log=print, algorithm: str = "mural") -> dict:
+    """Train ``algorithm`` (mural, team, scr), write the model directory ``out``, return its card."""
+    if algorithm not in ALGORITHMS:
+        raise ValueError(f"algorithm {algorithm!r}: expected one of {', '.join(ALGORITHMS)}")
     validate(cfg)
     validate(hp)
     out = Path(out)
@@ -173,19 +206,20 @@ def train(cfg: WpmecConfig, hp: DistralConfig, out: str | Path, *, progress: boo
     torch.use_deterministic_algorithms(True)
     torch.manual_seed(seed)
     try:
-        return _train(cfg, hp, out, seed, progress, evaluate_after, log)
+        return _train(cfg, hp, out, seed, progress, evaluate_after, log, algorithm)
     finally:
         torch.set_num_threads(prev_threads)
         torch.use_deterministic_algorithms(prev_det)
 
 
-def _train(cfg, hp, out, seed, progress, evaluate_after, log) -> dict:
+def _train(cfg, hp, out, seed, progress, evaluate_after, log, algorithm="mural") -> dict:
     rng = np.random.default_rng(seed)
     n_envs, n_uavs = hp.num_envs, cfg.world.num_uavs
-    scheduler = make_device_scheduler(hp.device_side)
-    agent = DistralAgent(n_uavs, hp)
-    learner = DistralLearner(agent, hp)
-    policy = MuralPolicy(agent, hp, mode="sample")
+    spec = algorithm_spec(algorithm, n_uavs, hp)
+    device_side, reward_of = spec["device_side"], spec["rewards"]
+    scheduler = make_device_scheduler(device_side)
+    agent, learner = spec["agent"], spec["learner"]
+    policy = MuralPolicy(agent, hp, mode="sample", name=algorithm)
     buffer = ReplayBuffer(hp.buffer_size, n_uavs, observation_size(hp))
     env = WpmecEnv(training_scenario(cfg, hp), n_envs, device_scheduler=scheduler)
     writer = _tensorboard(out, log)
@@ -213,7 +247,10 @@ def _train(cfg, hp, out, seed, progress, evaluate_after, log) -> dict:
                 d = decide_slot(env.state, policy, scheduler, cfg)
                 obs, act = policy.last_obs, policy.last_actions
                 _, rewards, *_ = env.step(d.uav, d.devices)
-                rew = np.stack([rewards[a] for a in env.possible_agents], axis=1)
+                if reward_of is None:
+                    rew = np.stack([rewards[a] for a in env.possible_agents], axis=1)
+                else:
+                    rew = np.asarray(reward_of(env, rewards, cfg), dtype=np.float64)
                 buffer.add(obs, act, rew.astype(np.float32),
                            first_round_observation(env, scheduler, hp))
                 rec = env.last_record
@@ -232,7 +269,7 @@ def _train(cfg, hp, out, seed, progress, evaluate_after, log) -> dict:
             if hp.validate_every and ((it + 1) % hp.validate_every == 0
                                       or it + 1 == hp.episodes // n_envs):
                 t_check = time.perf_counter()
-                check = validate_greedy(cfg, agent, hp, scheduler)
+                check = validate_greedy(cfg, agent, hp, scheduler, spec["slot_reward"])
                 checks.append((first + n_envs, check["efficiency_mbit_per_j"]))
                 if best is None or check["reward_per_slot"] > best["reward_per_slot"]:
                     best = {"episode": first + n_envs, "grad_steps": learner.steps, **check,
@@ -290,19 +327,25 @@ def _train(cfg, hp, out, seed, progress, evaluate_after, log) -> dict:
     else:
         training["selected"] = "final weights"
     card = {
-        "name": out.name, "seed": seed, "num_uavs": n_uavs, "device_side": hp.device_side,
+        "name": out.name, "seed": seed, "num_uavs": n_uavs, "device_side": device_side,
         "training": training, "config": to_dict(cfg), "hyperparameters": to_dict(hp),
-        "versions": versions(), "command": train_command(cfg, hp),
+        "versions": versions(), "command": train_command(cfg, hp, algorithm),
     }
-    save_model(out, agent, card)  # weights first: a crash in the evaluation keeps the model
+    if algorithm != "mural":
+        card["baseline"] = (f"{algorithm}: see wpmec_scheduler/baselines/{algorithm}.py; device "
+                            f"side {device_side!r} (hyperparameters.device_side is MURAL's "
+                            f"option, which {algorithm} maps to it); the reward in training_log "
+                            f"and validation is {algorithm}'s own")
+    save_model(out, agent, card, algorithm)  # weights first: a crash in the evaluation keeps it
     card["weights_digest"] = weights_digest(agent)
     if evaluate_after and hp.eval_seeds > 0:
         agent.eval()
         seeds = list(range(hp.eval_seed, hp.eval_seed + hp.eval_seeds))
-        card["evaluation"] = evaluate(cfg, MuralPolicy(agent, hp, mode="greedy"), hp.device_side,
-                                      seeds, hp.eval_slots)
-    save_model(out, agent, card)
-    plot_curve(out / "training_curve.png", returns, conv, card, checks)
+        card["evaluation"] = evaluate(cfg, MuralPolicy(agent, hp, mode="greedy", name=algorithm),
+                                      device_side, seeds, hp.eval_slots, name=algorithm,
+                                      baseline_side=hp.device_side)
+    save_model(out, agent, card, algorithm)
+    plot_curve(out / "training_curve.png", returns, conv, {**card, "algorithm": algorithm}, checks)
     return json.loads((out / "card.json").read_text())
 
 
@@ -337,10 +380,10 @@ def versions() -> dict:
     return out
 
 
-def train_command(cfg: WpmecConfig, hp: DistralConfig) -> str:
+def train_command(cfg: WpmecConfig, hp: DistralConfig, algorithm: str = "mural") -> str:
     """The ``wpmec train`` options that differ from the defaults (to reproduce this model)."""
     from wpmec_sim.config import flatten
-    parts = ["wpmec train"]
+    parts = ["wpmec train"] + ([f"--algorithm {algorithm}"] if algorithm != "mural" else [])
     base = flatten(WpmecConfig())
     for k, v in flatten(cfg).items():
         if v != base[k]:
@@ -368,7 +411,9 @@ def plot_curve(path: Path, returns, conv: dict, card: dict, checks=()) -> None:
     ax.axvline(conv["episodes_to_convergence"], ls=":", lw=1, color="tab:red",
                label=f"95% of the rise: episode {conv['episodes_to_convergence']}")
     w = card["config"]["world"]
-    ax.set_title(f"MURAL (Distral) training, M={w['num_devices']}, U={w['num_uavs']}, "
+    label = {"mural": "MURAL (Distral)", "team": "TEAM (independent DQN)",
+             "scr": "SCR (shared DQN)"}.get(card.get("algorithm", "mural"), "MURAL (Distral)")
+    ax.set_title(f"{label} training, M={w['num_devices']}, U={w['num_uavs']}, "
                  f"APs={w['num_aps']}, seed {card['seed']}", fontsize=10)
     ax.set_xlabel("episode (100 slots)" if card["hyperparameters"]["slots"] == 100 else "episode")
     ax.set_ylabel("return: sum over slots of mean_u R'_u")
@@ -419,6 +464,11 @@ def add_train_parser(subparsers) -> None:
     add_scenario_options(p)
     p.add_argument("--out", metavar="DIR", help="model directory to write (default: "
                    "runs/train-mural-u<U>-s<seed>)")
+    p.add_argument("--algorithm", choices=ALGORITHMS, default="mural",
+                   help="mural (Distral, default) or a learned baseline of model.md section 8 on "
+                   "the same loop and hyperparameters: team (independent DQN per UAV, reward "
+                   "minus own energy) or scr (one shared DQN, reward computed bits, device side "
+                   "scr)")
     p.add_argument("--no-eval", action="store_true", help="skip the held-out evaluation")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     g = p.add_argument_group("hyperparameters (DistralConfig; defaults of model.md section 7)")
@@ -445,12 +495,14 @@ def cmd_train(args) -> int:
     from ..cli import scenario_from_args
     cfg = scenario_from_args(args)
     hp = hyperparameters_from_args(args)
-    out = Path(args.out or f"runs/train-mural-u{cfg.world.num_uavs}-s{cfg.world.seed}")
+    alg = getattr(args, "algorithm", "mural")
+    out = Path(args.out or f"runs/train-{alg}-u{cfg.world.num_uavs}-s{cfg.world.seed}")
     log = lambda msg: print(msg, file=sys.stderr)  # noqa: E731
-    log(f"wpmec train: M={cfg.world.num_devices}, U={cfg.world.num_uavs}, "
+    log(f"wpmec train --algorithm {alg}: M={cfg.world.num_devices}, U={cfg.world.num_uavs}, "
         f"APs={cfg.world.num_aps}, seed {cfg.world.seed}, {hp.episodes} episodes x {hp.slots} "
-        f"slots, {hp.num_envs} envs in lockstep, device side {hp.device_side} -> {out}")
-    card = train(cfg, hp, out, progress=not args.quiet, evaluate_after=not args.no_eval, log=log)
+        f"slots, {hp.num_envs} envs in lockstep -> {out}")
+    card = train(cfg, hp, out, progress=not args.quiet, evaluate_after=not args.no_eval, log=log,
+                 algorithm=alg)
     t = card["training"]
     print(f"trained in {t['wall_time_s']:.1f} s: {t['grad_steps']} gradient steps "
           f"({t['grad_steps_per_s']:.0f}/s), {t['env_slots_per_s']:.0f} env-slots/s, "
