@@ -48,7 +48,7 @@ class MetricsClock:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=domain)
+        rclpy.init(args=[], context=self.ctx, domain_id=domain)
         self.node = rclpy.create_node("bench_metrics_clock", context=self.ctx)
         self.times: list[float] = []
         t = T.topic(T.METRICS)
@@ -133,11 +133,13 @@ def replay(cfg, bag_dir: Path, workdir: Path, domain: int) -> dict:
     got = open_bag(out / "bag")
     want = open_bag(bag_dir)
     rec_dur = (got.end_ns - got.start_ns) / 1e9
+    offsets = sorted((m.log_time_ns - got.start_ns) / 1e9 for m in got.messages())
     return {"played": stats.messages, "play_s": stats.wall_s,
             "play_msg_per_s": stats.messages / stats.wall_s,
             "play_mb_per_s": stats.bytes / 1e6 / stats.wall_s,
             "received": got.message_count, "complete": got.message_count == want.message_count,
-            "recorder_span_s": rec_dur, "total_s": t_acked}
+            "recorder_span_s": rec_dur, "total_s": t_acked,
+            "p95_s": offsets[int(0.95 * (len(offsets) - 1))] if offsets else 0.0}
 
 
 def main() -> None:
@@ -168,8 +170,8 @@ def main() -> None:
             print(f"      replay --rate 0 into a recorder: {p['played']} messages in "
                   f"{p['play_s']:.3f} s: {p['play_msg_per_s']:.0f} msg/s, "
                   f"{p['play_mb_per_s']:.1f} MB/s published; recorder got "
-                  f"{p['received']}/{p['played']} over {p['recorder_span_s']:.3f} s "
-                  f"({'complete' if p['complete'] else 'INCOMPLETE'})")
+                  f"{p['received']}/{p['played']} over {p['recorder_span_s']:.3f} s, 95 % "
+                  f"within {p['p95_s']:.3f} s ({'complete' if p['complete'] else 'INCOMPLETE'})")
 
         print(f"slot time at M=40 U=4, {args.slots} slots, {args.repeats} alternating runs each")
         cfg = make_config()

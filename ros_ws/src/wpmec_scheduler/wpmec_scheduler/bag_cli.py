@@ -311,7 +311,15 @@ class PlayOptions:
     resend: float = 1.0                # lockstep: send a slot's state again after this long
                                        # without its decisions (a subscriber that matched late
                                        # lost it; the others drop the copy as stale); 0 = never
-    ack_timeout: float = 5.0           # at the end: wait for every subscriber's acknowledgement
+    ack_timeout: float = 0.3           # at the end: wait this long at most for every
+                                       # subscriber's acknowledgement (ros2 bag play
+                                       # --wait-for-all-acked). Fast DDS acknowledges a
+                                       # keep_last(1000) writer at its heartbeat, every 3 s.
+    burst: int = 64 * 1024             # --rate 0: pause 1 ms after this many bytes (or 256
+                                       # messages); 0 = never. An unpaced burst overflows the
+                                       # transport's buffers on a busy machine: what is dropped
+                                       # is repaired only at the next heartbeat (3 s), or lost
+                                       # if the player exits first
     domain_id: int | None = None
 
 
@@ -394,7 +402,8 @@ class Player:
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 self._old_handlers[sig] = signal.signal(sig, self._on_signal)
-        rclpy.init(context=self.ctx, signal_handler_options=SignalHandlerOptions.NO, **kw)
+        # args=[]: our command line (e.g. --remap A:=B) is not for rcl
+        rclpy.init(args=[], context=self.ctx, signal_handler_options=SignalHandlerOptions.NO, **kw)
         self.node = rclpy.create_node('wpmec_bag_player', context=self.ctx)
         from rclpy.executors import SingleThreadedExecutor
         self.executor = SingleThreadedExecutor(context=self.ctx)
@@ -554,9 +563,10 @@ class Player:
         rate = self.opt.rate
         while True:
             first_log = first_slot = None
-            iter_start = time.monotonic()
+            iter_start = 0.0
             clock_slot = None
             pending = None   # lockstep: (slot, state) whose decisions we wait for
+            burst_bytes = burst_msgs = 0
             for topic, data, log_ns, slot in self._selection():
                 if self._stopped():
                     raise KeyboardInterrupt
@@ -564,11 +574,11 @@ class Player:
                     self._wait_decisions(*pending, stats)
                     pending = None
                 if rate > 0 and not self.opt.lockstep:
+                    if first_log is None:   # the timeline starts at the first played message
+                        first_log, first_slot, iter_start = log_ns, slot, time.monotonic()
                     if self.opt.timing == 'log':
-                        first_log = log_ns if first_log is None else first_log
                         target = iter_start + (log_ns - first_log) / 1e9 / rate
                     else:
-                        first_slot = slot if first_slot is None else first_slot
                         target = iter_start + ((slot or 0) - (first_slot or 0)) \
                             * self.period / rate
                     self._sleep_until(target)
@@ -580,6 +590,12 @@ class Player:
                 self.pubs[topic].publish(data)
                 stats.messages += 1
                 stats.bytes += len(data)
+                if rate == 0 and self.opt.burst:
+                    burst_bytes += len(data)
+                    burst_msgs += 1
+                    if burst_bytes >= self.opt.burst or burst_msgs >= 256:
+                        time.sleep(0.001)
+                        burst_bytes = burst_msgs = 0
                 stats.per_topic[topic] = stats.per_topic.get(topic, 0) + 1
                 if self.opt.lockstep and topic == T.STATE and slot is not None:
                     pending = (slot, data)
@@ -656,7 +672,8 @@ def cmd_play(args) -> int:
                       end_slot=args.end_slot, loop=args.loop, remap=_parse_remap(args.remap),
                       clock=not args.no_clock, timing=args.timing, wait=_parse_wait(args.wait),
                       wait_timeout=args.wait_timeout, lockstep=args.lockstep,
-                      deadline=args.deadline, resend=args.resend)
+                      deadline=args.deadline, resend=args.resend,
+                      ack_timeout=args.wait_for_all_acked)
     if opt.rate < 0:
         raise ValueError(f'--rate {opt.rate}: must be >= 0 (0 = as fast as possible)')
     bag = open_bag(args.bag)
@@ -1076,6 +1093,9 @@ def add_bag_parser(sub) -> None:
                    'subscribers, then 0.5 s for their side of the match (repeatable)')
     p.add_argument('--wait-timeout', type=float, default=30.0, metavar='S',
                    help='give up waiting after S seconds (exit 1) (default: %(default)s)')
+    p.add_argument('--wait-for-all-acked', type=float, default=0.3, metavar='S',
+                   help='at the end, wait up to S seconds for every subscriber to acknowledge '
+                   '(Fast DDS acknowledges at its 3 s heartbeat) (default: %(default)s)')
     p.add_argument('--lockstep', action='store_true',
                    help='send slot t+1 only after the final decisions of slot t were published '
                    '(live device_scheduler and policy); ignores --rate')

@@ -212,9 +212,12 @@ class SimulatorNode(Node):
             p.publish(uav_path(np.array(self.paths[u][-500:]), stamp))
 
     # -- exit ------------------------------------------------------------------------------------
-    def flush(self, timeout: float = 5.0) -> None:
-        """Wait until every subscriber acknowledged what was published (a recorder included),
-        so that exiting loses nothing in flight."""
+    def flush(self, timeout: float = 0.3) -> None:
+        """Give what was just published (the last slot's metrics and scene) to every subscriber,
+        a recorder included, before the writers go: wait for their acknowledgements, for
+        ``timeout`` at most. (Fast DDS acknowledges a keep_last(1000) writer at its periodic
+        heartbeat, every 3 s: waiting for that would add 3 s to every run; locally the transport
+        has handed the samples over long before.)"""
         end = time.monotonic() + timeout
         for p in self._counted.values():
             p.wait_for_all_acked(Duration(seconds=max(0.0, end - time.monotonic())))
