@@ -31,16 +31,21 @@ def test_invalid_parameter_stops_the_node(name, param, words, ros_domain):
 
 @pytest.mark.parametrize("name", NODES)
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_clean_shutdown_on_signal(name, sig, ros_domain):
-    p = subprocess.Popen([sys.executable, "-m", NODES[name]], stdout=subprocess.PIPE,
+def test_clean_shutdown_on_signal(name, sig, ros_domain, tmp_path):
+    log = tmp_path / "node.log"
+    p = subprocess.Popen([sys.executable, "-m", NODES[name]], stdout=log.open("w"),
                          stderr=subprocess.STDOUT, text=True)
     try:
-        time.sleep(2.5)                   # imports, rclpy.init, node creation
-        assert p.poll() is None
+        # Signal once the node has started (it logs its configuration), not during imports.
+        end = time.monotonic() + 60
+        while f"[{name}]: {name}:" not in log.read_text() and time.monotonic() < end:
+            assert p.poll() is None, log.read_text()
+            time.sleep(0.1)
         p.send_signal(sig)
-        out, _ = p.communicate(timeout=20)
+        p.wait(timeout=20)
     finally:
         if p.poll() is None:
             p.kill()
+    out = log.read_text()
     assert p.returncode == 0, out
     assert "Traceback" not in out, out

@@ -45,6 +45,8 @@ class DeviceSchedulerNode(Node):
         for name, cb in ((T.STATE, self._on_state), (T.UAV_DECISION, self._on_uavs)):
             t = T.topic(name)
             self.create_subscription(t.msg_class, t.name, cb, t.qos)
+        self.get_logger().info(f"device_scheduler: device side {self.params.device_side}, "
+                               f"tau rule {self.cfg.scheduling.tau_rule}")
 
     def _publish(self, decision, round_index):
         final = round_index >= self.cfg.scheduling.max_rounds
