@@ -411,7 +411,11 @@ class Player:
         self.pubs = {}
         for name in self.names:
             out = self.opt.remap.get(name, name)
-            cls = T.message_class(self.infos[name].type)
+            try:
+                cls = T.message_class(self.infos[name].type)
+            except (ImportError, AttributeError, ValueError):
+                raise BagError(f'{self.bag.path}: topic {name} has type '
+                               f'{self.infos[name].type!r}, which is not installed here') from None
             self.pubs[name] = self.node.create_publisher(cls, out, self._qos(name))
         if self.synth_clock:
             from rosgraph_msgs.msg import Clock
@@ -747,6 +751,10 @@ def compare_runs(a: RunData, b: RunData) -> tuple[list[SlotComparison], dict]:
     if cfg is None:
         notes.append(f'no scenario in either bag ({a.cfg_error}); efficiencies not computed')
     elif a.cfg is not None and b.cfg is not None and a.cfg != b.cfg:
+        sizes = [(c.world.num_devices, c.world.num_uavs) for c in (a.cfg, b.cfg)]
+        if sizes[0] != sizes[1]:
+            raise BagError(f'{a.bag.path} and {b.bag.path} are runs of different sizes '
+                           f'(M, U) = {sizes[0]} and {sizes[1]}: their decisions do not compare')
         notes.append("the bags' scenarios differ; re-simulating with A's")
     slots = sorted(set(a.states) | set(b.states))
     slots = [s for s in slots if a.uavs.get(s) or b.uavs.get(s) or s in a.metrics or s in b.metrics]
@@ -1005,8 +1013,9 @@ def whatif(bag_path: str | os.PathLike, out_dir: str | os.PathLike, *, algorithm
 
 
 def cmd_whatif(args) -> int:
-    out = args.out or str(Path('runs') / f'{Path(args.bag).resolve().name}-whatif-'
-                                         f'{args.algorithm or "same"}')
+    src = Path(args.bag).resolve()
+    name = src.parent.name if src.name == 'bag' else src.name   # runs/<name>/bag -> <name>
+    out = args.out or str(Path('runs') / f'{name}-whatif-{args.algorithm or "same"}')
     try:
         a, b, stats = whatif(args.bag, out, algorithm=args.algorithm or '',
                              device_side=args.device_side or '', model_dir=args.model or '',
@@ -1036,6 +1045,9 @@ def _run(func: Callable[[Any], int], args) -> int:
     from wpmec_sim.config import ConfigError
     try:
         return func(args)
+    except BrokenPipeError:   # e.g. `wpmec bag compare A B | head`: not an error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except (BagError, ConfigError) as exc:
         print(f'wpmec bag {args.bag_command}: {exc}', file=sys.stderr)
         return EXIT_BAD_BAG
@@ -1141,7 +1153,7 @@ def add_bag_parser(sub) -> None:
     p.add_argument('--model', metavar='DIR', help='model directory of a learned algorithm')
     p.add_argument('--out', metavar='DIR',
                    help='output: DIR/bag, DIR/compare.csv, DIR/compare.json and node logs '
-                   '(default: runs/<bag>-whatif-<algorithm>)')
+                   '(default: runs/<name>-whatif-<algorithm> for runs/<name>/bag)')
     p.add_argument('--start-slot', type=int, metavar='T')
     p.add_argument('--end-slot', type=int, metavar='T')
     p.add_argument('--deadline', type=float, default=5.0, metavar='S',
