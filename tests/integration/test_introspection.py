@@ -48,7 +48,8 @@ def graph(tmp_path_factory):
              T.topic(T.STATE).type_name, "--qos-reliability", "reliable",  # subscribe at once
              "--once", "--csv", "--timeout", "90", *FAST], env=graph_environment(domain),
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        g = Graph(CFG, RunOptions(rate=RATE, slots=100000, summary_path=str(tmp / "summary.json")),
+        g = Graph(CFG, RunOptions(algorithm="greedy", rate=RATE, slots=100000,
+                                  summary_path=str(tmp / "summary.json")),
                   tmp, domain)
         # One rclpy context for every in-process command (re-creating participants in one
         # process can cost Fast DDS seconds of rediscovery); the CLI processes start bare.
