@@ -28,7 +28,18 @@ ALGORITHMS = {
 # the algorithm whose model card a name loads (nsd and oo run MURAL's trained UAV policy)
 MODEL_ALGORITHM = {"mural": "mural", "nsd": "mural", "oo": "mural", "team": "team", "scr": "scr"}
 
-REPO_MODELS = Path(__file__).resolve().parents[4] / "models"
+
+def _models_root() -> Path:
+    """Where the committed models are: $WPMEC_MODELS, else the source checkout's models/ (an
+    editable install), else ./models (a colcon install run from the repository root)."""
+    import os
+    if os.environ.get("WPMEC_MODELS"):
+        return Path(os.environ["WPMEC_MODELS"])
+    checkout = Path(__file__).resolve().parents[4] / "models"
+    return checkout if checkout.is_dir() else Path.cwd() / "models"
+
+
+REPO_MODELS = _models_root()
 
 
 def algorithm_names() -> list[str]:
