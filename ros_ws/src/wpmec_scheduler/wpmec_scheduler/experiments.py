@@ -23,7 +23,8 @@ import numpy as np
 
 from wpmec_sim.config import WpmecConfig, load_config, to_dict
 
-# Held-out evaluation seeds: training uses seeds below 1000 (distral/config.py).
+# Held-out evaluation seeds 1000+: training episodes use 1e6 (seed + 1) + e and validation
+# 900000+ (distral/config.py), so the three never overlap.
 SEED_BASE = 1000
 
 FULL = {
@@ -73,8 +74,12 @@ def run_point(base: dict, sweeps: dict, p: Point) -> dict:
     from .rollout import run_headless
     from wpmec_sim.config import make_config
     from wpmec_sim.metrics import summarize
+    from .distral.model_io import ModelError
     cfg = point_config(make_config(base), sweeps, p)
-    policy, side = make_algorithm(p.algorithm, cfg)
+    try:
+        policy, side = make_algorithm(p.algorithm, cfg)
+    except ModelError as exc:  # e.g. no model trained for this U: reported, not invented
+        return {**asdict(p), "missing": str(exc)}
     t0 = time.perf_counter()
     slots = run_headless(cfg, policy, side, p.slots)[0]
     wall = time.perf_counter() - t0
@@ -128,7 +133,10 @@ def time_per_slot(base: WpmecConfig, algorithms: list[str], values: list[int],
     for a in algorithms:
         for m in values:
             cfg = base.replace(**{"world.num_devices": m, "world.seed": SEED_BASE})
-            policy, side = make_algorithm(a, cfg)
+            try:
+                policy, side = make_algorithm(a, cfg)
+            except ValueError:  # no model for this scenario (reported in the sweeps)
+                continue
             run_headless(cfg, policy, side, 3)  # warm-up (imports, first torch call)
             slots_m = run_headless(cfg, policy, side, slots)[0]
             lat = np.array([s["decision_latency_s"] for s in slots_m]) * 1e3
@@ -159,9 +167,12 @@ def convergence(algorithms: list[str]) -> list[dict]:
 
 
 def aggregate(rows: list[dict]) -> dict:
-    """(sweep, value, algorithm) -> {metric: (mean, std)} over seeds."""
+    """(sweep, value, algorithm) -> {metric: (mean, std)} over seeds (runs that had no model
+    are left out)."""
     groups: dict = {}
     for r in rows:
+        if r.get("missing"):
+            continue
         groups.setdefault((r["sweep"], r["value"], r["algorithm"]), []).append(r)
     return {k: {m: (float(np.mean([r[m] for r in v])), float(np.std([r[m] for r in v])))
                 for m, _, _ in METRICS} | {"n": len(v)} for k, v in groups.items()}
@@ -241,6 +252,11 @@ def markdown(rows, sweeps, timing, conv, meta) -> str:
             lines.append(f"| {a} | " + " | ".join(f"{t.get(m, float('nan')):.2f}" for m in ms)
                          + " |")
         lines.append("")
+    missing = sorted({(r["algorithm"], r["sweep"], r["value"], r["missing"]) for r in rows
+                      if r.get("missing")})
+    if missing:
+        lines += ["**Points not run (no trained model)**", ""]
+        lines += [f"- {a} at {s}={v}: {why}" for a, s, v, why in missing] + [""]
     if conv:
         lines += ["**Convergence of the learned algorithms (from the model cards)**", "",
                   "| model | algorithm | episodes to 95 % of plateau | seconds | training wall s |",
@@ -253,8 +269,9 @@ def markdown(rows, sweeps, timing, conv, meta) -> str:
 
 
 def write_csv(rows: list[dict], path: Path) -> None:
+    fields = list(dict.fromkeys(k for r in rows for k in r))
     with path.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w = csv.DictWriter(f, fieldnames=fields)
         w.writeheader()
         w.writerows(rows)
 
