@@ -12,16 +12,9 @@ from wpmec_msgs_py.contract import DeviceDecisionMsg, StateMsg, UavDecisionMsg
 from wpmec_msgs_py.tables import slot_to_stamp
 from wpmec_sim.config import make_config
 
+from graph_helpers import wait_for
+
 pytestmark = pytest.mark.ros
-
-
-def wait_for(pred, timeout, step=0.05):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(step)
-    return False
 
 
 def read_summary(tmp_path):

@@ -30,6 +30,8 @@ from wpmec_scheduler.graph import Graph, RunOptions
 from wpmec_sim.bag import open_bag
 from wpmec_sim.config import make_config
 
+from graph_helpers import wait_for
+
 pytestmark = pytest.mark.ros
 
 SLOTS = 30
@@ -41,15 +43,6 @@ def domain_id() -> int:
     """Domains 200..231 (the fixtures of conftest use 10..99, `wpmec run` 100..199), offset by
     pid so that concurrent pytest processes rarely meet."""
     return 200 + (next(_domains) + os.getpid()) % 32
-
-
-def wait_for(pred, timeout, step=0.02):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(step)
-    return False
 
 
 def published_by_nodes(graph: Graph, summary: dict) -> dict[str, int]:

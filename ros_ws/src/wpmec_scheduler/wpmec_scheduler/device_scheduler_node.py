@@ -75,13 +75,6 @@ class DeviceSchedulerNode(Node):
             return
         self._publish(self.role.next_round(uav_from_msg(m)), m.round + 1)
 
-    def destroy_node(self):
-        # print, not the logger: the context may already be shut down after SIGINT
-        print(f"[{self.get_name()}] published {self.published} messages on {T.DEVICE_DECISION}",
-              flush=True)
-        super().destroy_node()
-
-
 def main(args=None):
     run_node(DeviceSchedulerNode, "device_scheduler", args)
 

@@ -40,9 +40,13 @@ def run_node(factory, name: str, args=None) -> None:
 
 
 def log_drops(node) -> None:
-    """At exit, one line with the malformed/stale messages the node dropped, per topic."""
+    """At exit, one line with the malformed/stale messages the node dropped, per topic, and one
+    with what it published (its single output topic, ``node.pub``)."""
+    # print, not the logger: the context may already be shut down after SIGINT
     guard = getattr(node, "guard", None)
     if guard is not None:
-        # print, not the logger: the context may already be shut down after SIGINT
         print(f"[{node.get_name()}] dropped messages: {guard.total} {guard.summary()}",
               flush=True)
+    if hasattr(node, "published"):
+        print(f"[{node.get_name()}] published {node.published} messages on "
+              f"{node.pub.topic_name}", flush=True)

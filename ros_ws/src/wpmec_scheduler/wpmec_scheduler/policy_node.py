@@ -93,13 +93,6 @@ class PolicyNode(Node):
         self.published += 1
         self.next_round = m.round + 1
 
-    def destroy_node(self):
-        # print, not the logger: the context may already be shut down after SIGINT
-        print(f"[{self.get_name()}] published {self.published} messages on {T.UAV_DECISION}",
-              flush=True)
-        super().destroy_node()
-
-
 def main(args=None):
     run_node(PolicyNode, "policy", args)
 
