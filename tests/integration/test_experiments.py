@@ -23,14 +23,19 @@ def test_experiments_quick_writes_csv_plots_and_table(tmp_path):
     assert "average efficiency (Mbit/J) vs world.num_devices" in table
     # A second run reuses the cache: every run is found, none recomputed (files untouched).
     cached = {f: f.stat().st_mtime_ns for f in (out / "cache").glob("*.json")}
+    readme = tmp_path / "README.md"
+    readme.write_text("intro\n<!-- results:begin -->\nstale\n<!-- results:end -->\nrest\n")
     # 4 distinct scenarios (the default point is shared by the three sweeps) x 2 seeds
     assert len(cached) == 4 * 2 * len(algorithm_names())
     res2 = subprocess.run([sys.executable, "-m", "wpmec_scheduler.cli", "experiments", "--quick",
-                           "--out", str(out), "--timing-slots", "5"],
+                           "--out", str(out), "--timing-slots", "5", "--readme", str(readme)],
                           capture_output=True, text=True, timeout=600)
     assert res2.returncode == 0
     assert {f: f.stat().st_mtime_ns for f in (out / "cache").glob("*.json")} == cached
     assert list(csv.DictReader((out / "runs.csv").open())) == rows
+    text = readme.read_text()   # the README's Results block is what the run produced
+    assert "stale" not in text and text.startswith("intro\n") and text.endswith("rest\n")
+    assert "exp/sweep_devices.png" in text and "average efficiency (Mbit/J)" in text
 
 
 def test_experiments_refuses_unknown_algorithm(tmp_path):
