@@ -9,7 +9,6 @@ wall-time deadline passes — step the physics, publish /wpmec/metrics and the v
 from __future__ import annotations
 
 import json
-import sys
 import time
 from collections import Counter
 from dataclasses import dataclass
@@ -19,7 +18,6 @@ import numpy as np
 import rclpy
 import rclpy.task
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from wpmec_msgs_py import topics as T
@@ -27,9 +25,10 @@ from wpmec_msgs_py.contract import DeviceDecisionMsg, InputGuard, UavDecisionMsg
 from wpmec_msgs_py.tables import slot_to_stamp
 from wpmec_msgs_py.viz import scene_markers, uav_path
 
-from .config import ConfigError, WpmecConfig, param, to_dict
+from .config import WpmecConfig, param, to_dict
 from .messages import devices_from_msg, metrics_to_msg, state_to_msg, uav_from_msg
 from .metrics import summarize
+from .node_main import run_node
 from .ros_params import declare_dataclass, read_dataclass
 from .slot_coordinator import SlotCoordinator
 
@@ -222,6 +221,9 @@ class SimulatorNode(Node):
         for p in self._counted.values():
             p.wait_for_all_acked(Duration(seconds=max(0.0, end - time.monotonic())))
 
+    def at_exit(self):
+        self.write_summary()
+
     def write_summary(self):
         if not self.params.summary_path:
             return
@@ -247,26 +249,14 @@ class _CountingPublisher:
         return getattr(self._publisher, name)
 
 
+def _spin_until_done(node: SimulatorNode) -> None:
+    rclpy.spin_until_future_complete(node, node.done)
+    if node.done.done():
+        node.flush()
+
+
 def main(args=None):
-    rclpy.init(args=args)  # rclpy turns SIGINT and SIGTERM into a shutdown of the context
-    node = None
-    try:
-        node = SimulatorNode()
-        rclpy.spin_until_future_complete(node, node.done)
-        if node.done.done():
-            node.flush()
-    except ConfigError as exc:
-        print(f"simulator: invalid parameter: {exc}", file=sys.stderr)
-        sys.exit(2)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.write_summary()
-            print(f"[simulator] dropped messages: {node.guard.total} {node.guard.summary()}",
-                  flush=True)
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(SimulatorNode, "simulator", args, spin=_spin_until_done)
 
 
 if __name__ == "__main__":
