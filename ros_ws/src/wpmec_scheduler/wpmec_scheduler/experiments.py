@@ -115,7 +115,8 @@ def run_sweeps(base: WpmecConfig, algorithms: list[str], sweeps: dict, seeds: in
             futs = {pool.submit(run_point, base_dict, sweeps, p): k for k, p in todo.items()}
             for fut in as_completed(futs):
                 results[futs[fut]] = row = fut.result()
-                (cache / f"{futs[fut]}.json").write_text(json.dumps(row))
+                if not row.get("missing"):  # a model trained later must be picked up
+                    (cache / f"{futs[fut]}.json").write_text(json.dumps(row))
                 if progress:
                     progress.update(1)
     # Every point gets its row (the shared default point appears in each sweep).
