@@ -2,7 +2,8 @@
 
     .venv/bin/python tests/benchmarks/bench_graph.py [--slots 1000] [--sizes 40x4 100x8]
 
-For each (M, U) it runs the real graph (simulator, device_scheduler, policy; greedy, rate 0) and
+For each (M, U) it runs the real graph (simulator, device_scheduler, policy; the default
+algorithm, MURAL; rate 0; no recording) and
 reports slots/s after start-up, the mean decision latency and each node's peak RSS (VmHWM). In
 the same run it measures a bare relay of three rclpy processes passing a message of the state's
 size around the same hop sequence as one slot of the graph (state -> devices r1 -> uavs r1 ->
