@@ -22,7 +22,8 @@ def read_summary(tmp_path):
 
 
 class SlotWatcher:
-    """Counts /wpmec/metrics messages (one per finished slot) from the test process."""
+    """Follows /wpmec/metrics from the test process: slots finished (from the slot index the
+    message carries, so a late match does not shift it) and the cumulative misses."""
 
     def __init__(self, domain):
         from wpmec_msgs_py.contract import MetricsMsg
@@ -34,7 +35,7 @@ class SlotWatcher:
 
         def on_metrics(msg):
             m = MetricsMsg.from_msg(msg)
-            self.slots += 1
+            self.slots = m.slot + 1
             self.missed = int(m["deadline_misses"])
         self.node.create_subscription(t.msg_class, t.name, on_metrics, t.qos)
         from rclpy.executors import SingleThreadedExecutor
