@@ -11,13 +11,12 @@ from rclpy.node import Node
 from wpmec_msgs_py import topics as T
 from wpmec_msgs_py.contract import InputGuard, StateMsg, UavDecisionMsg
 
-from wpmec_sim.config import param, validate
+from wpmec_sim.config import param
 from wpmec_sim.messages import devices_to_msg, state_from_msg, uav_from_msg
-from wpmec_sim.ros_params import declare_dataclass, read_dataclass
 
 from .alternation import DeviceSchedulerRole
 from .device_side import DEVICE_SIDES, make_device_scheduler
-from .node_common import declare_scenario, run_node
+from .node_common import declare_node, run_node
 
 
 @dataclass(frozen=True)
@@ -30,10 +29,7 @@ class DeviceSchedulerParams:
 class DeviceSchedulerNode(Node):
     def __init__(self):
         super().__init__("device_scheduler")
-        self.cfg = declare_scenario(self)
-        declare_dataclass(self, DeviceSchedulerParams, "scheduler.")
-        self.params = read_dataclass(self, DeviceSchedulerParams, "scheduler.")
-        validate(self.params)
+        self.cfg, self.params = declare_node(self, DeviceSchedulerParams, "scheduler.")
         self.T = self.cfg.world.slot_length
         self.role = DeviceSchedulerRole(self.cfg, make_device_scheduler(self.params.device_side))
         self.guard = InputGuard(self.get_logger())

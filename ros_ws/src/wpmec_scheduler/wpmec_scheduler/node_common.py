@@ -15,3 +15,14 @@ def declare_scenario(node) -> WpmecConfig:
         node.declare_parameter("use_sim_time", True)
     node.set_parameters([Parameter("use_sim_time", value=True)])
     return read_dataclass(node, WpmecConfig)
+
+
+def declare_node(node, params_cls, prefix: str):
+    """The scenario and the node's own parameters (``prefix`` + field), both validated."""
+    from wpmec_sim.config import validate
+    from wpmec_sim.ros_params import declare_dataclass, read_dataclass
+    cfg = declare_scenario(node)
+    declare_dataclass(node, params_cls, prefix)
+    params = read_dataclass(node, params_cls, prefix)
+    validate(params)
+    return cfg, params

@@ -13,13 +13,12 @@ from rclpy.node import Node
 from wpmec_msgs_py import topics as T
 from wpmec_msgs_py.contract import DeviceDecisionMsg, InputGuard, StateMsg
 
-from wpmec_sim.config import ConfigError, param, validate
+from wpmec_sim.config import ConfigError, param
 from wpmec_sim.messages import devices_from_msg, state_from_msg, uav_to_msg
-from wpmec_sim.ros_params import declare_dataclass, read_dataclass
 
 from .alternation import PolicyRole
 from .algorithms import algorithm_names, make_algorithm
-from .node_common import declare_scenario, run_node
+from .node_common import declare_node, run_node
 from .policy import single_thread_inference
 
 
@@ -34,10 +33,7 @@ class PolicyParams:
 class PolicyNode(Node):
     def __init__(self):
         super().__init__("policy")
-        self.cfg = declare_scenario(self)
-        declare_dataclass(self, PolicyParams, "policy.")
-        self.params = read_dataclass(self, PolicyParams, "policy.")
-        validate(self.params)
+        self.cfg, self.params = declare_node(self, PolicyParams, "policy.")
         self.T = self.cfg.world.slot_length
         single_thread_inference()
         try:
