@@ -29,13 +29,15 @@ def ros_domain(monkeypatch):
 
 @pytest.fixture
 def start_graph(tmp_path, ros_domain):
-    """start_graph(cfg=None, **RunOptions fields) -> a started Graph, stopped at teardown."""
+    """start_graph(cfg=None, names=None, executables=None, wrappers=None, node_env=None,
+    **RunOptions fields) -> a started Graph, stopped at teardown."""
     graphs = []
 
-    def start(cfg=None, names=None, executables=None, **options):
+    def start(cfg=None, names=None, executables=None, wrappers=None, node_env=None, **options):
         cfg = cfg or make_config()
         opt = RunOptions(summary_path=str(tmp_path / "summary.json"), **options)
-        g = Graph(cfg, opt, tmp_path, ros_domain, executables=executables)
+        g = Graph(cfg, opt, tmp_path, ros_domain, executables=executables, wrappers=wrappers,
+                  node_env=node_env)
         graphs.append(g)
         g.start(names)
         return g

@@ -100,16 +100,23 @@ class Graph:
     """The processes of one run; a context manager that always stops what it started."""
 
     def __init__(self, cfg: WpmecConfig, opt: RunOptions, run_dir: Path, domain_id: int,
-                 *, executables: dict[str, str] | None = None):
+                 *, executables: dict[str, str] | None = None,
+                 wrappers: dict[str, list[str]] | None = None,
+                 node_env: dict[str, dict[str, str]] | None = None):
+        """``executables``: node name -> installed executable (default ``python -m module``);
+        ``wrappers``: node name -> a command prefix (e.g. ``ip netns exec <ns>``);
+        ``node_env``: node name -> extra environment variables of that process."""
         self.cfg, self.opt, self.run_dir, self.domain_id = cfg, opt, Path(run_dir), domain_id
         self.executables = executables or {}
+        self.wrappers = wrappers or {}
+        self.node_env = node_env or {}
         self.procs: dict[str, subprocess.Popen] = {}
         self.logs: dict[str, Path] = {}
 
     def command(self, spec: NodeSpec, params_file: Path) -> list[str]:
         exe = self.executables.get(spec.name)
         head = [exe] if exe else [sys.executable, "-m", spec.module]
-        return head + ["--ros-args", "--params-file", str(params_file)]
+        return list(self.wrappers.get(spec.name, ())) + head + ["--ros-args", "--params-file", str(params_file)]
 
     def start(self, names: list[str] | None = None) -> None:
         self.run_dir.mkdir(parents=True, exist_ok=True)
@@ -120,10 +127,11 @@ class Graph:
             if names is not None and spec.name not in names:
                 continue
             log = self.run_dir / f"{spec.name}.log"
+            mode = "a" if spec.name in self.logs else "w"   # a restart appends to the log
             self.logs[spec.name] = log
             self.procs[spec.name] = subprocess.Popen(
-                self.command(spec, params_file), env=env, stdout=log.open("w"),
-                stderr=subprocess.STDOUT, start_new_session=True)
+                self.command(spec, params_file), env={**env, **self.node_env.get(spec.name, {})},
+                stdout=log.open(mode), stderr=subprocess.STDOUT, start_new_session=True)
 
     def restart(self, name: str) -> None:
         self.start([name])
