@@ -34,6 +34,7 @@ class DeviceSchedulerNode(Node):
         self.role = DeviceSchedulerRole(self.cfg, make_device_scheduler(self.params.device_side))
         self.guard = InputGuard(self.get_logger())
         self.slot = -1
+        self.last_state = None
         self.rounds_answered = 0
         t = T.topic(T.DEVICE_DECISION)
         self.published = 0  # messages sent, logged at exit (recording tests compare)
@@ -55,9 +56,12 @@ class DeviceSchedulerNode(Node):
                               M=self.cfg.world.num_devices, U=self.cfg.world.num_uavs)
         if m is None:
             return
-        if m.slot <= self.slot:
-            self.guard.count(T.STATE, "stale_slot")
+        if m.slot < self.slot or (m.slot == self.slot and m != self.last_state):
+            self.guard.count(T.STATE, "stale_slot" if m.slot < self.slot else "duplicate_slot")
             return
+        # The same state again: the simulator restarted this slot (it resumed from its
+        # checkpoint after a crash), so the alternation of the slot starts over.
+        self.last_state = m
         self.slot = m.slot
         self._publish(self.role.start_slot(state_from_msg(m)), 1)
 

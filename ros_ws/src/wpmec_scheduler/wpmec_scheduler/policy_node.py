@@ -44,6 +44,7 @@ class PolicyNode(Node):
         self.role = PolicyRole(self.cfg, policy)
         self.guard = InputGuard(self.get_logger())
         self.slot = -1
+        self.last_state = None
         self.next_round = 1
         self.early = None
         t = T.topic(T.UAV_DECISION)
@@ -59,9 +60,12 @@ class PolicyNode(Node):
                               M=self.cfg.world.num_devices, U=self.cfg.world.num_uavs)
         if m is None:
             return
-        if m.slot <= self.slot:
-            self.guard.count(T.STATE, "stale_slot")
+        if m.slot < self.slot or (m.slot == self.slot and m != self.last_state):
+            self.guard.count(T.STATE, "stale_slot" if m.slot < self.slot else "duplicate_slot")
             return
+        # The same state again: the simulator restarted this slot (it resumed from its
+        # checkpoint after a crash), so the alternation of the slot starts over.
+        self.last_state = m
         self.slot, self.next_round = m.slot, 1
         self.role.start_slot(state_from_msg(m))
         early, self.early = self.early, None
