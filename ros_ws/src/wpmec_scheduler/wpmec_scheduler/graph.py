@@ -49,6 +49,7 @@ class RunOptions:
     bag_dir: str = ""
     bag_chunk_size: int = 0   # recorder's MCAP chunk size; 0 = its default
     record_topics: str = ""   # recorder's topics ('' = all of the run)
+    checkpoint_path: str = ""  # simulator's checkpoint ('' = none); a restarted one resumes
 
 
 def node_parameters(cfg: WpmecConfig, opt: RunOptions) -> dict[str, dict]:
@@ -59,6 +60,7 @@ def node_parameters(cfg: WpmecConfig, opt: RunOptions) -> dict[str, dict]:
     params = {
         "simulator": {**scenario, "sim.rate": opt.rate, "sim.decision_timeout": opt.decision_timeout,
                       "sim.slots": opt.slots, "sim.summary_path": opt.summary_path,
+                      "sim.checkpoint": opt.checkpoint_path,
                       "sim.visualization": opt.visualization,
                       "sim.expect_nodes": 3 if opt.record else 2,
                       "sim.expect_recorders": 1 if opt.record else 0},
@@ -120,6 +122,10 @@ class Graph:
 
     def start(self, names: list[str] | None = None) -> None:
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        if not self.procs and self.opt.checkpoint_path:
+            # A new run is a new world; only a restart within this run resumes.
+            from wpmec_sim.checkpoint import remove_checkpoint
+            remove_checkpoint(self.opt.checkpoint_path)
         params_file = write_params_file(self.run_dir / "params.yaml",
                                         node_parameters(self.cfg, self.opt))
         env = graph_environment(self.domain_id)

@@ -85,7 +85,8 @@ def run_graph(args, cfg, run_dir: Path) -> int:
     opt = RunOptions(algorithm=args.algorithm, model_dir=args.model or "", rate=args.rate,
                      decision_timeout=args.deadline, slots=args.slots,
                      summary_path=str(run_dir / "summary.json"), visualization=not args.no_viz,
-                     record=record, bag_dir=str(bag_dir))
+                     record=record, bag_dir=str(bag_dir),
+                     checkpoint_path=str(run_dir / "checkpoint.npz"))
     domain = free_domain_id()
     print(f"wpmec run: starting the graph on ROS_DOMAIN_ID {domain} (logs, params and outputs in "
           f"{run_dir}/)", flush=True)

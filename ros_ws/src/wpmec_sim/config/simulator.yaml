@@ -68,6 +68,7 @@ simulator:
       decision_timeout: 2.0
       slots: 300
       summary_path: ''
+      checkpoint: ''
       visualization: true
       expect_nodes: 2
       expect_recorders: 0

@@ -25,7 +25,8 @@ from wpmec_msgs_py.contract import DeviceDecisionMsg, InputGuard, UavDecisionMsg
 from wpmec_msgs_py.tables import slot_to_stamp
 from wpmec_msgs_py.viz import scene_markers, uav_path
 
-from .config import WpmecConfig, param, to_dict
+from .checkpoint import CheckpointError, CheckpointWriter, load_checkpoint
+from .config import ConfigError, WpmecConfig, param, to_dict
 from .messages import devices_from_msg, metrics_to_msg, state_to_msg, uav_from_msg
 from .metrics import summarize
 from .node_main import run_node
@@ -48,6 +49,8 @@ class SimulatorParams:
                                   "slot 0", ge=0, le=100)
     startup_timeout: float = param(30.0, "longest wait for those subscribers", ge=0, unit="s")
     summary_path: str = param("", "write the run summary and per-slot metrics here at exit")
+    checkpoint: str = param("", "save the world here after every completed slot; a simulator "
+                            "started with an existing checkpoint resumes from it ('' = off)")
     visualization: bool = param(True, "publish /wpmec/markers and /wpmec/path/uav_<u>")
 
 
@@ -65,6 +68,7 @@ class SimulatorNode(Node):
         self.guard = InputGuard(self.get_logger())
         self.slot_metrics: list[dict] = []
         self.done = rclpy.task.Future()
+        self.checkpoint = self._resume() if self.params.checkpoint else None
         self.published: Counter[str] = Counter()  # messages per topic, for the summary
         self._counted: dict[str, _CountingPublisher] = {}
 
@@ -101,6 +105,23 @@ class SimulatorNode(Node):
             f"deadline={self.deadline:.3f}s slots={self.params.slots or 'unlimited'}")
 
     # -- start-up ------------------------------------------------------------------------------
+    def _resume(self) -> CheckpointWriter:
+        """Continue the world of an existing checkpoint (a restart after a crash), then save
+        every completed slot to it."""
+        try:
+            cp = load_checkpoint(self.params.checkpoint, self.cfg)
+        except CheckpointError as exc:
+            raise ConfigError(f"sim.checkpoint: {exc}") from None
+        if cp is not None:
+            self.core.resume(cp.state, cp.rngs, cp.deadline_misses)
+            self.slot_metrics = cp.slot_metrics
+            self.get_logger().warning(
+                f"resumed from checkpoint {self.params.checkpoint}: slot {cp.state.slot}, "
+                f"{cp.deadline_misses} deadline misses so far")
+            if self.params.slots and len(self.slot_metrics) >= self.params.slots:
+                self.done.set_result(True)
+        return CheckpointWriter(self.params.checkpoint, self.cfg)
+
     def _wait_for_graph(self):
         # Wait for the subscribers of the state and for publishers of both decisions, then a
         # short settle time: a publisher sees a match before its subscriber does, and volatile
@@ -187,6 +208,11 @@ class SimulatorNode(Node):
         self.metrics_pub.publish(metrics_to_msg(out.metrics).to_msg())
         if self.params.visualization:
             self._publish_visualization(out)
+        if self.checkpoint is not None:
+            # After the metrics went out: a crash in between re-runs this slot (same state,
+            # same decisions), it cannot lose one.
+            self.checkpoint.save(self.core.state, self.core.rngs, self.core.deadline_misses,
+                                 out.metrics)
         if out.missed and self.core.deadline_misses <= 3:
             self.get_logger().warning(f"slot {out.record.slot}: decision deadline missed, "
                                       "fallback applied")
@@ -222,6 +248,8 @@ class SimulatorNode(Node):
             p.wait_for_all_acked(Duration(seconds=max(0.0, end - time.monotonic())))
 
     def at_exit(self):
+        if self.checkpoint is not None:
+            self.checkpoint.close()
         self.write_summary()
 
     def write_summary(self):

@@ -45,6 +45,10 @@ class SlotCoordinator:
         self._final_uav: tuple[int, UavDecision] | None = None
         self._started = time.perf_counter()
 
+    def resume(self, state: WorldState, rngs: list, deadline_misses: int) -> None:
+        """Continue a world from a checkpoint (``wpmec_sim.checkpoint``) instead of slot 0."""
+        self.state, self.rngs, self.deadline_misses = state, rngs, deadline_misses
+
     @property
     def slot(self) -> int:
         return self.state.slot
