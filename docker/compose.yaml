@@ -9,12 +9,22 @@
 # slots (sim.slots in config/simulator.yaml, default 300); then `docker compose down` (SIGINT: the
 # recorder closes its bag).
 #
-# Networking: a user-defined bridge network, on which DDS discovery (multicast) works between
-# containers; ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET lets it leave localhost. The containers do not
-# share /dev/shm, so Fast DDS is told to use UDP only (FASTDDS_BUILTIN_TRANSPORTS=UDPv4): it
-# prefers shared memory between participants it takes to be on one host, and containers in
-# different IPC namespaces would then exchange nothing. (Alternative: `network_mode: host` plus
-# `ipc: host` on every service, which shares the host's network and shared memory.)
+# The split: every service is one host, as on separate machines: its own container, so its own
+# network namespace, IP address and /dev/shm (no network_mode, ipc or pid sharing), all on the
+# one bridge network below. It is the split tests/integration/test_netns.py runs with Linux
+# network namespaces (scripts/netns.sh: the simulator, the device scheduler and the policy on one
+# host each, joined by a bridge; the recorder is a fourth host here), with the same DDS settings:
+#   ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET  discovery (SPDP multicast 239.255.0.1) leaves localhost;
+#                                         the project's default, LOCALHOST, would stay in each
+#                                         container and find nobody.
+#   FASTDDS_BUILTIN_TRANSPORTS=UDPv4      no shared-memory transport: Fast DDS uses shared memory
+#                                         with participants it takes to be on its host (2.14: the
+#                                         same host name and IPv4 addresses, as with
+#                                         `network_mode: host`), and containers do not share
+#                                         /dev/shm. With UDP only, everything goes over the network.
+# (The opposite choice, `network_mode: host` plus `ipc: host` on every service, puts the whole
+# graph on the host's network and shared memory: one host, not this split.)
+# tests/unit/test_docker_files.py checks all of this statically.
 #
 # NOT RUN on the project's development machines: they have no container engine.
 name: wpmec

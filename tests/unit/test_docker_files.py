@@ -1,7 +1,9 @@
 """docker/Dockerfile and docker/compose.yaml, checked without a container engine (there is none on
-these machines): compose has one service per graph node with its installed executable, params
-file and parameters; one ROS_DOMAIN_ID and the DDS network settings; every path the Dockerfile
-COPYs exists; the pip pins are the project's."""
+these machines, so nothing here builds or runs them): compose has one service per graph node
+with its installed executable, params file and parameters; one ROS_DOMAIN_ID and the DDS network
+settings; every service a separate host on one bridge network, the split that
+tests/integration/test_netns.py runs; every path the Dockerfile COPYs exists; the pip pins are
+the project's."""
 import re
 import shlex
 from pathlib import Path
@@ -96,6 +98,28 @@ def test_ros_environment_and_network(compose):
     assert builds == [{"context": "..", "dockerfile": "docker/Dockerfile"}]
     for svc in services.values():
         assert svc["stop_signal"] == "SIGINT"  # nodes (and the recorder) shut down cleanly
+
+
+def test_every_node_is_its_own_host_as_in_the_netns_split(compose):
+    """The split of tests/integration/test_netns.py (scripts/netns.sh: one network namespace per
+    node, a bridge between them, SUBNET discovery, UDPv4 only): each node is a service, and no
+    service shares the network, IPC or PID namespace or /dev/shm of the host or of another."""
+    services = compose["services"]
+    assert {s.name for s in NODES} <= set(services)
+    for name, svc in services.items():
+        shared = {"network_mode", "ipc", "pid", "uts"} & set(svc)
+        assert not shared, f"{name} shares namespaces: {shared}"
+        targets = [v.split(":")[1] if isinstance(v, str) else v.get("target")
+                   for v in svc.get("volumes", [])]
+        assert "/dev/shm" not in targets, name
+        assert len(svc["networks"]) == 1
+        env = svc["environment"]
+        assert (env["ROS_AUTOMATIC_DISCOVERY_RANGE"], env["FASTDDS_BUILTIN_TRANSPORTS"]) \
+            == ("SUBNET", "UDPv4")
+    (net,) = {n for svc in services.values() for n in svc["networks"]}
+    assert compose["networks"][net] == {"driver": "bridge"}  # not internal-only, no host network
+    netns = (ROOT / "scripts/netns.sh").read_text()
+    assert "FASTDDS_BUILTIN_TRANSPORTS=UDPv4" in netns and "ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET" in netns
 
 
 def test_volumes(compose):
