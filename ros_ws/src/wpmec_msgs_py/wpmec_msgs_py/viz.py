@@ -12,6 +12,7 @@ Namespaces (stable ids, so each message replaces the previous one in RViz):
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass
 from typing import Any
 
@@ -25,8 +26,8 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from .tables import FRAME_ID, slot_to_stamp
 
-__all__ = ['VizStyle', 'scene_markers', 'state_markers', 'uav_path', 'energy_colour',
-           'SERVING_COLOUR', 'CHARGING_COLOUR']
+__all__ = ['VizStyle', 'scene_markers', 'scene_markers_cdr', 'state_markers', 'uav_path',
+           'energy_colour', 'SERVING_COLOUR', 'CHARGING_COLOUR']
 
 SERVING_COLOUR = (0.12, 0.47, 0.71)   # blue
 CHARGING_COLOUR = (1.0, 0.5, 0.05)    # orange
@@ -58,7 +59,8 @@ def _rgba(rgb: Any, a: float = 1.0) -> ColorRGBA:
 
 
 def _points(xyz: np.ndarray) -> list[Point]:
-    return [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in xyz]
+    # tolist() first: Python floats, no numpy scalar per coordinate (3x faster at M = 10,000)
+    return [Point(x=x, y=y, z=z) for x, y, z in np.asarray(xyz, dtype=np.float64).tolist()]
 
 
 def _xyz(name: str, value: Any) -> np.ndarray:
@@ -68,42 +70,38 @@ def _xyz(name: str, value: Any) -> np.ndarray:
     return q
 
 
-def _marker(ns: str, mid: int, mtype: int, header: Header, scale: tuple[float, float, float],
-            xyz: Any = (0.0, 0.0, 0.0)) -> Marker:
-    m = Marker()
-    m.header = header
-    m.ns = ns
-    m.id = mid
-    m.type = mtype
-    m.action = Marker.ADD
-    m.pose = Pose(position=Point(x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2])),
-                  orientation=Quaternion(w=1.0))
-    m.scale = Vector3(x=float(scale[0]), y=float(scale[1]), z=float(scale[2]))
-    m.lifetime = DurationMsg(sec=0, nanosec=0)  # until replaced
-    return m
+@dataclass
+class _Spec:
+    """One marker of the scene as plain values: what scene_markers builds a Marker from and
+    scene_markers_cdr writes bytes from (one description, two encodings)."""
+
+    ns: str
+    id: int
+    type: int
+    scale: tuple[float, float, float]
+    position: Any = (0.0, 0.0, 0.0)
+    color: Any = (0.0, 0.0, 0.0, 0.0)    # rgba; a DELETEd list marker keeps the default
+    action: int = Marker.ADD
+    points: np.ndarray | None = None     # (n, 3) float64
+    colors: np.ndarray | None = None     # (n, 3) rgb, alpha 1
+    text: str = ''
 
 
-def _list_marker(ns: str, mtype: int, header: Header, size: float, xyz: np.ndarray,
-                 colours: np.ndarray | None, colour: Any) -> Marker:
-    m = _marker(ns, 0, mtype, header, (size, size, size))
+def _list_spec(ns: str, mtype: int, size: float, xyz: np.ndarray, colours: np.ndarray | None,
+               colour: Any) -> _Spec:
+    m = _Spec(ns, 0, mtype, (size, size, size))
     if xyz.shape[0] == 0:
         m.action = Marker.DELETE  # RViz refuses list markers without points
         return m
-    m.points = _points(xyz)
-    m.color = _rgba(colour)
-    if colours is not None:
-        m.colors = [_rgba(c) for c in colours]
+    m.points = xyz
+    m.color = (*colour, 1.0)
+    m.colors = colours
     return m
 
 
-def scene_markers(stamp: Time, *, device_xyz: Any, device_energy: Any, device_capacity: float,
-                  uav_xyz: Any, uav_beta: Any, ap_xyz: Any, laser_xyz: Any,
-                  uav_energy: Any = None, uav_capacity: float | None = None,
-                  frame_id: str = FRAME_ID, style: VizStyle = VizStyle()) -> MarkerArray:
-    """The scene as a MarkerArray (see the module docstring for namespaces and colours).
-    The UAV labels show the battery percentage when ``uav_energy`` and ``uav_capacity`` are
-    given."""
-    header = Header(stamp=stamp, frame_id=frame_id)
+def _scene_specs(device_xyz: Any, device_energy: Any, device_capacity: float,
+                 uav_xyz: Any, uav_beta: Any, ap_xyz: Any, laser_xyz: Any,
+                 uav_energy: Any, uav_capacity: float | None, style: VizStyle) -> list[_Spec]:
     dq, uq, aq = _xyz('device_xyz', device_xyz), _xyz('uav_xyz', uav_xyz), _xyz('ap_xyz', ap_xyz)
     lq = _xyz('laser_xyz', laser_xyz)
     if lq.shape[0] != 1:
@@ -125,32 +123,154 @@ def scene_markers(stamp: Time, *, device_xyz: Any, device_energy: Any, device_ca
             raise ValueError('uav_capacity must be > 0 when uav_energy is given')
         ufrac = np.nan_to_num(np.clip(ue / uav_capacity, 0.0, 1.0), nan=0.0)
 
-    out = MarkerArray()
-    out.markers.append(_list_marker('devices', Marker.SPHERE_LIST, header, style.device_diameter,
-                                    dq, energy_colour(de / device_capacity), (0.0, 1.0, 0.0)))
+    out = [_list_spec('devices', Marker.SPHERE_LIST, style.device_diameter, dq,
+                      energy_colour(de / device_capacity), (0.0, 1.0, 0.0))]
     for u in range(uq.shape[0]):
         serving = bool(ub[u])
-        colour = SERVING_COLOUR if serving else CHARGING_COLOUR
         s = style.uav_diameter
-        body = _marker('uavs', u, Marker.SPHERE, header, (s, s, s), uq[u])
-        body.color = _rgba(colour)
-        out.markers.append(body)
-        text_at = uq[u] + np.array([0.0, 0.0, style.text_offset])
-        label = _marker('uav_labels', u, Marker.TEXT_VIEW_FACING, header,
-                        (0.0, 0.0, style.text_height), text_at)
-        label.color = _rgba((1.0, 1.0, 1.0))
-        label.text = f'uav_{u} {"serve" if serving else "charge"}'
+        out.append(_Spec('uavs', u, Marker.SPHERE, (s, s, s), uq[u],
+                         (*(SERVING_COLOUR if serving else CHARGING_COLOUR), 1.0)))
+        text = f'uav_{u} {"serve" if serving else "charge"}'
         if ufrac is not None:
-            label.text += f' {100 * ufrac[u]:.0f}%'
-        out.markers.append(label)
-    out.markers.append(_list_marker('aps', Marker.CUBE_LIST, header, style.ap_size, aq, None,
-                                    AP_COLOUR))
-    laser = _marker('laser', 0, Marker.CYLINDER, header,
-                    (style.laser_diameter, style.laser_diameter, style.laser_height),
-                    lq[0] + np.array([0.0, 0.0, style.laser_height / 2]))
-    laser.color = _rgba(LASER_COLOUR)
-    out.markers.append(laser)
+            text += f' {100 * ufrac[u]:.0f}%'
+        out.append(_Spec('uav_labels', u, Marker.TEXT_VIEW_FACING, (0.0, 0.0, style.text_height),
+                         uq[u] + np.array([0.0, 0.0, style.text_offset]), (1.0, 1.0, 1.0, 1.0),
+                         text=text))
+    out.append(_list_spec('aps', Marker.CUBE_LIST, style.ap_size, aq, None, AP_COLOUR))
+    out.append(_Spec('laser', 0, Marker.CYLINDER,
+                     (style.laser_diameter, style.laser_diameter, style.laser_height),
+                     lq[0] + np.array([0.0, 0.0, style.laser_height / 2]), (*LASER_COLOUR, 1.0)))
     return out
+
+
+def _to_marker(sp: _Spec, header: Header) -> Marker:
+    m = Marker()
+    m.header = header
+    m.ns = sp.ns
+    m.id = sp.id
+    m.type = sp.type
+    m.action = sp.action
+    p = sp.position
+    m.pose = Pose(position=Point(x=float(p[0]), y=float(p[1]), z=float(p[2])),
+                  orientation=Quaternion(w=1.0))
+    m.scale = Vector3(x=float(sp.scale[0]), y=float(sp.scale[1]), z=float(sp.scale[2]))
+    m.lifetime = DurationMsg(sec=0, nanosec=0)  # until replaced
+    if sp.action != Marker.DELETE:
+        m.color = _rgba(sp.color[:3], sp.color[3])
+    if sp.points is not None:
+        m.points = _points(sp.points)
+    if sp.colors is not None:
+        m.colors = [ColorRGBA(r=r, g=g, b=b, a=1.0)
+                    for r, g, b in np.asarray(sp.colors, dtype=np.float64).tolist()]
+    m.text = sp.text
+    return m
+
+
+def scene_markers(stamp: Time, *, device_xyz: Any, device_energy: Any, device_capacity: float,
+                  uav_xyz: Any, uav_beta: Any, ap_xyz: Any, laser_xyz: Any,
+                  uav_energy: Any = None, uav_capacity: float | None = None,
+                  frame_id: str = FRAME_ID, style: VizStyle = VizStyle()) -> MarkerArray:
+    """The scene as a MarkerArray (see the module docstring for namespaces and colours).
+    The UAV labels show the battery percentage when ``uav_energy`` and ``uav_capacity`` are
+    given. At large M prefer ``scene_markers_cdr`` (same bytes, no Python object per device)."""
+    header = Header(stamp=stamp, frame_id=frame_id)
+    specs = _scene_specs(device_xyz, device_energy, device_capacity, uav_xyz, uav_beta, ap_xyz,
+                         laser_xyz, uav_energy, uav_capacity, style)
+    return MarkerArray(markers=[_to_marker(sp, header) for sp in specs])
+
+
+class _CdrWriter:
+    """Little-endian XCDR1 as rmw_fastrtps / serialize_message write it (see sizes.py):
+    primitives aligned to their size from the end of the 4-byte encapsulation header."""
+
+    def __init__(self) -> None:
+        self.parts: list[bytes] = [b'\x00\x01\x00\x00']   # CDR_LE, no options
+        self.n = 0
+
+    def _align(self, a: int) -> None:
+        pad = -self.n % a
+        if pad:
+            self.parts.append(bytes(pad))
+            self.n += pad
+
+    def put(self, fmt: str, *values: Any, align: int) -> None:
+        self._align(align)
+        b = struct.pack('<' + fmt, *values)
+        self.parts.append(b)
+        self.n += len(b)
+
+    def string(self, text: str) -> None:
+        b = text.encode() + b'\x00'
+        self.put('I', len(b), align=4)
+        self.parts.append(b)
+        self.n += len(b)
+
+    def array(self, arr: np.ndarray | None, align: int) -> None:
+        """A sequence of fixed-size elements given as a C-contiguous little-endian array."""
+        count = 0 if arr is None else arr.shape[0]
+        self.put('I', count, align=4)
+        if count:
+            self._align(align)
+            b = arr.tobytes()
+            self.parts.append(b)
+            self.n += len(b)
+
+    def header(self, stamp: Any, frame_id: str) -> None:
+        self.put('iI', int(stamp.sec), int(stamp.nanosec), align=4)
+        self.string(frame_id)
+
+    def bytes(self) -> bytes:
+        return b''.join(self.parts)
+
+
+_ZERO_STAMP = Time(sec=0, nanosec=0)
+
+
+def _write_marker(w: _CdrWriter, sp: _Spec, stamp: Time, frame_id: str) -> None:
+    w.header(stamp, frame_id)
+    w.string(sp.ns)
+    w.put('iii', sp.id, sp.type, sp.action, align=4)
+    p = sp.position
+    w.put('7d', float(p[0]), float(p[1]), float(p[2]), 0.0, 0.0, 0.0, 1.0, align=8)
+    w.put('3d', *map(float, sp.scale), align=8)
+    c = sp.color if sp.action != Marker.DELETE else (0.0, 0.0, 0.0, 0.0)
+    w.put('4f', *map(float, c), align=4)
+    w.put('iIB', 0, 0, 0, align=4)                     # lifetime, frame_locked
+    w.array(None if sp.points is None else np.ascontiguousarray(sp.points, '<f8'), 8)
+    rgba = None
+    if sp.colors is not None:
+        rgba = np.ones((sp.colors.shape[0], 4), '<f4')  # float32 rgba, as ColorRGBA stores it
+        rgba[:, :3] = sp.colors
+    w.array(rgba, 4)
+    w.string('')                                      # texture_resource
+    w.header(_ZERO_STAMP, '')                         # texture: header, format, data
+    w.string('')
+    w.array(None, 1)
+    w.array(None, 4)                                  # uv_coordinates
+    w.string(sp.text)
+    w.string('')                                      # mesh_resource
+    w.string('')                                      # mesh_file: filename, data
+    w.array(None, 1)
+    w.put('B', 0, align=1)                            # mesh_use_embedded_materials
+
+
+def scene_markers_cdr(stamp: Time, *, device_xyz: Any, device_energy: Any,
+                      device_capacity: float, uav_xyz: Any, uav_beta: Any, ap_xyz: Any,
+                      laser_xyz: Any, uav_energy: Any = None, uav_capacity: float | None = None,
+                      frame_id: str = FRAME_ID, style: VizStyle = VizStyle()) -> bytes:
+    """``serialize_message(scene_markers(...))``, byte for byte, written with numpy: a
+    publisher takes it as is (``Publisher.publish(bytes)``). Why: scene_markers builds a Point
+    and a ColorRGBA object per device and rclpy converts each one again when it publishes:
+    about 100 + 35 ms a slot at M = 10,000 and 2.8 + 0.7 s at M = 100,000 on the 2-core VM
+    (the physics of a headless slot at M = 10,000 takes about 23 ms); this takes about 1 ms
+    at M = 10,000. tests/unit/test_msg_sizes.py checks it against serialize_message."""
+    specs = _scene_specs(device_xyz, device_energy, device_capacity, uav_xyz, uav_beta, ap_xyz,
+                         laser_xyz, uav_energy, uav_capacity, style)
+    w = _CdrWriter()
+    w.put('I', len(specs), align=4)
+    for sp in specs:
+        _write_marker(w, sp, stamp, frame_id)
+    return w.bytes()
 
 
 def state_markers(state: Any, T: float, *, ap_xyz: Any, laser_xyz: Any, device_capacity: float,
