@@ -21,6 +21,49 @@ def wait_for(pred, timeout, step=0.02):
     return bool(pred())
 
 
+class SlotWatcher:
+    """Follows /wpmec/metrics from the test process on its own context: ``slots`` finished (from
+    the slot index the message carries, so a late match does not shift it), the cumulative
+    ``missed``, and ``seen``: (receive time, slot, missed in that slot) of every message, the time
+    in ``time.time()`` seconds like the stamps of the nodes' log lines."""
+
+    def __init__(self, domain):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from wpmec_msgs_py import topics as T
+        from wpmec_msgs_py.contract import MetricsMsg
+        self._rclpy = rclpy
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node("slot_watcher", context=self.ctx)
+        self.slots, self.missed = 0, 0
+        self.seen: list[tuple[float, int, int]] = []
+        t = T.topic(T.METRICS)
+
+        def on_metrics(msg):
+            m = MetricsMsg.from_msg(msg)
+            self.slots = m.slot + 1
+            self.missed = int(m["deadline_misses"])
+            self.seen.append((time.time(), m.slot, int(m["missed"])))
+        self.node.create_subscription(t.msg_class, t.name, on_metrics, t.qos)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+
+    def until(self, pred, timeout):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and not pred():
+            self.executor.spin_once(timeout_sec=0.05)
+        return pred()
+
+    def spin_for(self, seconds):
+        self.until(lambda: False, seconds)
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.ctx)
+
+
 def graph_summary(graph, summary_path, timeout=120):
     """Wait for the simulator to finish its slots; its summary.json (fails with its log tail)."""
     code = graph.wait("simulator", timeout)

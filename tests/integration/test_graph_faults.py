@@ -1,4 +1,4 @@
-"""The graph keeps its slots going when a node dies, and drops malformed input without crashing."""
+"""The graph drops malformed input without crashing (node kills: test_node_restarts.py)."""
 import json
 import time
 
@@ -19,75 +19,6 @@ pytestmark = pytest.mark.ros
 
 def read_summary(tmp_path):
     return json.loads((tmp_path / "summary.json").read_text())
-
-
-class SlotWatcher:
-    """Follows /wpmec/metrics from the test process: slots finished (from the slot index the
-    message carries, so a late match does not shift it) and the cumulative misses."""
-
-    def __init__(self, domain):
-        from wpmec_msgs_py.contract import MetricsMsg
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=domain)
-        self.node = rclpy.create_node("slot_watcher", context=self.ctx)
-        self.slots, self.missed = 0, 0
-        t = T.topic(T.METRICS)
-
-        def on_metrics(msg):
-            m = MetricsMsg.from_msg(msg)
-            self.slots = m.slot + 1
-            self.missed = int(m["deadline_misses"])
-        self.node.create_subscription(t.msg_class, t.name, on_metrics, t.qos)
-        from rclpy.executors import SingleThreadedExecutor
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
-
-    def until(self, pred, timeout):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end and not pred():
-            self.executor.spin_once(timeout_sec=0.05)
-        return pred()
-
-    def close(self):
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.ctx)
-
-
-def test_policy_killed_then_restarted(start_graph, tmp_path, ros_domain):
-    cfg = make_config(overrides=["world.num_devices=15"])
-    watcher = SlotWatcher(ros_domain)
-    try:
-        # rate 20: 50 ms slots with the deadline inside the slot, so misses are quick.
-        g = start_graph(cfg, algorithm="greedy", slots=400, rate=20.0, decision_timeout=0.04,
-                        visualization=False)
-        assert watcher.until(lambda: watcher.slots >= 30, 60), watcher.slots
-        g.kill("policy")                  # SIGKILL: no goodbye
-        assert watcher.until(lambda: watcher.missed >= 10, 30), watcher.missed
-        g.restart("policy")
-        killed_misses = watcher.missed
-        # It rejoins: 30 slots in a row without a new miss (the miss count is cumulative, so
-        # an observation 30 slots ago with today's count means none in between).
-        seen = []
-
-        def back():
-            seen.append((watcher.slots, watcher.missed))
-            return any(s <= watcher.slots - 30 and m == watcher.missed for s, m in seen)
-        assert watcher.until(back, 60), (watcher.slots, watcher.missed)
-    finally:
-        watcher.close()
-    assert g.wait("simulator", 120) == 0, g.log_tail("simulator")
-    doc = read_summary(tmp_path)
-    slots = doc["per_slot"]
-    assert len(slots) == 400          # the simulator never stopped its slots
-    missed = np.array([s["missed"] for s in slots])
-    assert missed.sum() >= killed_misses >= 10
-    first, last = np.flatnonzero(missed)[[0, -1]]
-    assert first >= 25                # nothing missed while the policy was alive
-    assert missed[last + 1:].sum() == 0 and last < 370, last  # rejoined, the misses stopped
-    assert slots[-1]["deadline_misses"] == missed.sum()
-    # Fallback slots still ran the physics with energy causality and closed books.
-    assert max(s["audit_error"] for s in slots) < 1e-9
 
 
 def _bad_cloud(stamp):

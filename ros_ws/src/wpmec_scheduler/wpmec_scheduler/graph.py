@@ -90,7 +90,8 @@ def free_domain_id() -> int:
 
 
 def graph_environment(domain_id: int) -> dict[str, str]:
-    env = dict(os.environ)
+    from wpmec_msgs_py.middleware import middleware_environment
+    env = middleware_environment(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env.setdefault("PYTHONUNBUFFERED", "1")

@@ -87,7 +87,7 @@ class SimulatorNode(Node):
             self.paths = [[] for _ in range(self.cfg.world.num_uavs)]
         for name, cb in ((T.DEVICE_DECISION, self._on_devices), (T.UAV_DECISION, self._on_uavs)):
             t = T.topic(name)
-            self.create_subscription(t.msg_class, t.name, cb, t.qos)
+            self.create_subscription(t.msg_class, t.name, cb, t.subscriber_qos)
 
         period = self.T / self.params.rate if self.params.rate > 0 else None
         self.deadline = self.params.decision_timeout if period is None else min(
