@@ -58,11 +58,16 @@ def test_qos_profiles():
     for name, t in tp.TOPICS.items():
         q = t.qos
         assert q.reliability == ReliabilityPolicy.RELIABLE
-        assert q.durability == DurabilityPolicy.VOLATILE
+        # transient_local with a lifespan: a restarted recorder gets the last HISTORY_S seconds
+        assert q.durability == DurabilityPolicy.TRANSIENT_LOCAL
+        assert q.lifespan.nanoseconds == tp.HISTORY_S * 10**9
         assert q.history == HistoryPolicy.KEEP_LAST
         assert q.liveliness == LivelinessPolicy.AUTOMATIC
-        assert q.depth == (10 if name == tp.CLOCK else tp.QOS_DEPTH)
-    assert tp.QOS_DEPTH >= 100
+        assert q.depth == tp.QOS_DEPTH
+        sq = t.subscriber_qos
+        assert sq.durability == DurabilityPolicy.VOLATILE
+        assert (sq.depth, sq.reliability, sq.history) == (q.depth, q.reliability, q.history)
+    assert tp.QOS_DEPTH >= 100 and tp.HISTORY_S >= 5
     # distinct objects, so that one node changing its copy changes no other topic
     assert len({id(t.qos) for t in tp.TOPICS.values()}) == len(tp.TOPICS)
 
@@ -71,10 +76,11 @@ def test_qos_rosbag2_dict_shape():
     d = tp.qos_to_rosbag2(tp.TOPICS[tp.STATE].qos)
     assert list(d) == QOS_KEYS
     assert d == {'history': 'keep_last', 'depth': tp.QOS_DEPTH, 'reliability': 'reliable',
-                 'durability': 'volatile', 'deadline': INF, 'lifespan': INF,
+                 'durability': 'transient_local', 'deadline': INF,
+                 'lifespan': {'sec': tp.HISTORY_S, 'nsec': 0},
                  'liveliness': 'automatic', 'liveliness_lease_duration': INF,
                  'avoid_ros_namespace_conventions': False}
-    assert tp.TOPICS[tp.CLOCK].offered_qos['depth'] == 10
+    assert tp.TOPICS[tp.CLOCK].offered_qos['depth'] == tp.CLOCK_DEPTH
     disc = tp.qos_to_rosbag2(tp.TOPICS[tp.STATE].qos, as_discovered=True)
     assert (disc['history'], disc['depth']) == ('unknown', 0)
     assert {k: v for k, v in disc.items() if k not in ('history', 'depth')} == \
@@ -99,7 +105,8 @@ def test_qos_dict_is_what_rosbags_reads():
     d = tp.TOPICS[tp.METRICS].offered_qos
     [q] = parse_qos(yaml.safe_dump([d]))  # as a YAML string, the way the MCAP channel has it
     assert q.history == QosHistory.KEEP_LAST and q.depth == tp.QOS_DEPTH
-    assert q.reliability == QosReliability.RELIABLE and q.durability == QosDurability.VOLATILE
+    assert q.reliability == QosReliability.RELIABLE
+    assert q.durability == QosDurability.TRANSIENT_LOCAL
     assert dump_qos_v9([q]) == [d]  # rosbags writes back exactly our dict
     [q] = parse_qos([tp.qos_to_rosbag2(tp.TOPICS[tp.METRICS].qos, as_discovered=True)])
     assert q.history == QosHistory.UNKNOWN
@@ -188,6 +195,58 @@ def test_burst_of_1000_decisions_loses_nothing(monkeypatch):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+LATE_SUBSCRIBERS = textwrap.dedent('''
+    import sys, time, rclpy
+    from wpmec_msgs_py import topics as tp
+    from wpmec_msgs_py.contract import DeviceDecisionMsg
+    rclpy.init()
+    node = rclpy.create_node('late_subs')
+    t = tp.TOPICS[tp.DEVICE_DECISION]
+    got = {'history': [], 'volatile': []}
+    for key, qos in (('history', t.qos), ('volatile', t.subscriber_qos)):
+        node.create_subscription(t.msg_class, t.name,
+                                 lambda m, k=key: got[k].append(DeviceDecisionMsg.from_msg(m, 1.0).round), qos)
+    end = time.monotonic() + 5
+    while time.monotonic() < end and len(got['history']) < 10:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    end = time.monotonic() + 0.5
+    while time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    print(' '.join(map(str, got['history'])), '|', ' '.join(map(str, got['volatile'])), flush=True)
+    node.destroy_node()
+    rclpy.try_shutdown()
+''')
+
+
+@pytest.mark.ros
+def test_late_subscriber_gets_the_history_only_with_the_registry_qos(monkeypatch):
+    """A subscriber started after 10 messages were published: with ``qos`` (transient_local, what
+    the recorder uses) it gets all 10; with ``subscriber_qos`` (volatile) none."""
+    import rclpy
+    from rclpy.context import Context
+
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(random.randint(100, 200)))
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = proc = None
+    try:
+        node = rclpy.create_node('early_pub', context=ctx)
+        t = tp.TOPICS[tp.DEVICE_DECISION]
+        pub = node.create_publisher(t.msg_class, t.name, t.qos)
+        for i in range(10):
+            pub.publish(DeviceDecisionMsg(5, i + 1, False, np.arange(3), np.ones(3), 0.5).to_msg(1.0))
+        proc = subprocess.run([sys.executable, '-c', LATE_SUBSCRIBERS], capture_output=True,
+                              text=True, env=dict(os.environ), timeout=60)
+        history, volatile = proc.stdout.strip().split('|')
+        assert [int(x) for x in history.split()] == list(range(1, 11)), proc.stderr
+        assert volatile.split() == []
+    finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown(context=ctx)

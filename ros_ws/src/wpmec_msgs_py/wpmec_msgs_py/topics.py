@@ -29,7 +29,7 @@ __all__ = [
     'Topic', 'TOPICS', 'topic', 'all_topics', 'message_class', 'uav_path_topic',
     'STATE', 'DEVICE_DECISION', 'UAV_DECISION', 'METRICS', 'CLOCK', 'MARKERS', 'UAV_PATH',
     'SIMULATOR', 'DEVICE_SCHEDULER', 'POLICY', 'RECORDER', 'RVIZ',
-    'QOS_DEPTH', 'CLOCK_DEPTH', 'qos_to_rosbag2', 'qos_from_rosbag2', 'qos_summary',
+    'QOS_DEPTH', 'CLOCK_DEPTH', 'HISTORY_S', 'qos_to_rosbag2', 'qos_from_rosbag2', 'qos_summary',
     'RMW_DURATION_INFINITE', 'METRICS_LABELS', 'topics_markdown',
 ]
 
@@ -48,13 +48,40 @@ RVIZ = 'rviz2'
 #: keep up cost no memory for it (samples are allocated as they queue).
 #: tests/unit/test_msgs_topics.py checks an unpaced 1000-message burst.
 QOS_DEPTH = 1000
-CLOCK_DEPTH = 10
+#: /clock's depth: the data topics' (12-byte messages). It was 10 (a clock is a latest value),
+#: but a recorder that rejoins must get back every slot's clock like every other topic's message.
+CLOCK_DEPTH = QOS_DEPTH
+#: Seconds of history a publisher keeps for a subscriber that (re)joins late: the lifespan of
+#: the samples of its transient_local history (see :func:`_reliable`).
+HISTORY_S = 10
 
 
 def _reliable(depth: int) -> QoSProfile:
+    """The publishers' profile: reliable, keep_last(depth), transient_local, lifespan HISTORY_S.
+
+    Why transient_local: a recorder killed and restarted (or started late) must still get every
+    slot. A transient_local writer keeps its last samples and sends them to a transient_local
+    reader when it matches, so a restarted recorder receives what it missed (and what its killed
+    predecessor had not yet written out) and the bag has every slot. Volatile readers (the
+    decision nodes' subscriptions: ``Topic.subscriber_qos``, RViz) match it too and get no
+    history: they want the current slot, not the past.
+
+    Why the lifespan: a volatile writer frees a sample once every reader acknowledged it; a
+    transient_local one keeps ``depth`` samples whatever happens, and at M = 10000 devices a
+    state is 460 KB and a marker array 400 KB. Measured (simulator RSS, greedy, 300 slots,
+    M = 10000, 2-core machine): volatile 92 MB; transient_local keep_last(1000) 349 MB and
+    growing to ~900 MB at 1000 slots (device scheduler 75 -> 222 MB). A lifespan bounds the
+    history in *time*, which is the unit of what it must cover (a recorder's restart, 1 to 3 s,
+    plus its unflushed chunk, ``flush_period`` 1 s): memory is HISTORY_S x the topic's byte rate
+    whatever M, U and the rate are, and ``depth`` still bounds it in messages (and keeps the
+    reliable burst tolerance above). The lifespan also applies in the readers' queues: a sample
+    not taken within HISTORY_S of being sent is dropped, which only a reader stalled for that
+    long would see.
+    """
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                      lifespan=Duration(seconds=HISTORY_S),
                       liveliness=LivelinessPolicy.AUTOMATIC)
 
 
@@ -86,6 +113,18 @@ class Topic:
     @property
     def msg_class(self) -> type:
         return message_class(self.type_name)
+
+    @property
+    def subscriber_qos(self) -> QoSProfile:
+        """``qos`` with volatile durability: what a node subscribes with when it wants live
+        messages only (no history when it starts late or restarts). The recorder subscribes
+        with ``qos`` itself (transient_local) to get the history."""
+        q = self.qos
+        return QoSProfile(history=q.history, depth=q.depth, reliability=q.reliability,
+                          durability=DurabilityPolicy.VOLATILE, deadline=q.deadline,
+                          lifespan=q.lifespan, liveliness=q.liveliness,
+                          liveliness_lease_duration=q.liveliness_lease_duration,
+                          avoid_ros_namespace_conventions=q.avoid_ros_namespace_conventions)
 
     @property
     def offered_qos(self) -> dict[str, Any]:
@@ -316,15 +355,20 @@ def topics_markdown() -> str:
         '',
         '## QoS',
         '',
-        f'Data topics are reliable, volatile, keep_last({QOS_DEPTH}): a reliable reader loses a sample '
+        f'Every topic is reliable, transient_local, keep_last({QOS_DEPTH}), lifespan {HISTORY_S} s: '
+        f'a reliable reader loses a sample '
         f'only when it falls more than `depth` samples behind, so a burst of up to {QOS_DEPTH} '
-        'messages arrives whole however slow the reader; volatile means a '
-        'late subscriber sees only what is published after it matched. With Fast DDS a publisher '
+        'messages arrives whole however slow the reader. Transient_local: each publisher keeps '
+        f'the messages of its last {HISTORY_S} s (the lifespan; at most `depth`) and sends them to '
+        'a transient_local subscriber that matches later, so a recorder restarted after a kill '
+        'gets back what it missed (it drops what its bag already holds). The decision nodes '
+        'subscribe volatile (`Topic.subscriber_qos`): a late volatile subscriber sees only what is '
+        'published after it matched. With Fast DDS a publisher '
         'can see the match (`get_subscription_count()`) before the subscriber has matched it '
         '(`get_publisher_count()`), and what it publishes in between can be lost (measured: the '
-        'first 1 to 20 messages): a protocol that must not lose its first message waits for both '
-        'sides, or repeats it until answered. Deadline, lifespan and liveliness lease are left '
-        'unspecified (infinite); liveliness is automatic.',
+        'first 1 to 20 messages) to a volatile subscriber: a protocol that must not lose its first '
+        'message waits for both sides, or repeats it until answered. Deadline and liveliness '
+        'lease are left unspecified (infinite); liveliness is automatic.',
         '',
     ]
     return '\n'.join(lines)
