@@ -6,11 +6,13 @@ import sys
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
+from builtin_interfaces.msg import Time
+from nav_msgs.msg import Path
 from visualization_msgs.msg import MarkerArray
 
 from wpmec_msgs_py import sizes
 from wpmec_msgs_py.tables import slot_to_stamp
-from wpmec_msgs_py.viz import scene_markers, scene_markers_cdr, uav_path
+from wpmec_msgs_py.viz import scene_markers, scene_markers_cdr, uav_path, uav_path_cdr
 from wpmec_sim.config import make_config
 from wpmec_sim.env import WpmecEnv
 from wpmec_sim.messages import devices_to_msg, metrics_to_msg, state_to_msg, uav_to_msg
@@ -153,3 +155,18 @@ def test_scene_markers_cdr_is_the_serialized_marker_array(M, U, A, percent):
     assert deserialize_message(raw, MarkerArray) == deserialize_message(ref, MarkerArray)
     if U == 0 or not kw["uav_beta"].any():
         assert len(raw) + (-len(raw) % 4) == sizes.markers_size(M, U, A, uav_percent=percent)
+
+
+@pytest.mark.parametrize("poses", [0, 1, 2, 3, 500])
+@pytest.mark.parametrize("frame_id", ["map", "", "abcdefgh"])
+def test_uav_path_cdr_is_the_serialized_path(poses, frame_id):
+    """viz.uav_path_cdr (numpy) is uav_path serialized, with and without per-pose stamps."""
+    q = np.random.default_rng(poses).uniform(0, 1000, (poses, 3))
+    for stamps in (None, [Time(sec=i, nanosec=7 * i) for i in range(poses)]):
+        ref = serialize_message(uav_path(q, slot_to_stamp(5, 1.0), pose_stamps=stamps,
+                                         frame_id=frame_id))
+        raw = uav_path_cdr(q, slot_to_stamp(5, 1.0), pose_stamps=stamps, frame_id=frame_id)
+        assert len(raw) == len(ref)
+        assert deserialize_message(raw, Path) == deserialize_message(ref, Path)
+    if frame_id == "map":
+        assert len(raw) + (-len(raw) % 4) == sizes.path_size(poses)

@@ -7,7 +7,8 @@ from the end of the header; a string is a uint32 length with its NUL, then the b
 a uint32 count, then the elements), padded to a multiple of 4. ``tests/unit/test_msg_sizes.py``
 checks every size against ``rclpy.serialization.serialize_message`` of the messages the nodes
 really build (which leaves out that padding), ``tests/integration/test_load.py`` against the
-bytes a recorder received.
+bytes a recorder received. (Measured: messages up to 64 KiB arrive padded; the larger,
+fragmented ones arrived unpadded, so for them a size here is up to 3 bytes over.)
 
 What grows with M: /wpmec/state (46 bytes per device), /wpmec/decision/devices (24 bytes per
 device) and /wpmec/markers (40 bytes per device: a Point and a ColorRGBA in one SPHERE_LIST).

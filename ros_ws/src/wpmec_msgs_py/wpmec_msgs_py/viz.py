@@ -27,7 +27,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from .tables import FRAME_ID, slot_to_stamp
 
 __all__ = ['VizStyle', 'scene_markers', 'scene_markers_cdr', 'state_markers', 'uav_path',
-           'energy_colour', 'SERVING_COLOUR', 'CHARGING_COLOUR']
+           'uav_path_cdr', 'energy_colour', 'SERVING_COLOUR', 'CHARGING_COLOUR']
 
 SERVING_COLOUR = (0.12, 0.47, 0.71)   # blue
 CHARGING_COLOUR = (1.0, 0.5, 0.05)    # orange
@@ -299,3 +299,48 @@ def uav_path(points: Any, stamp: Time, *, pose_stamps: list[Time] | None = None,
                               orientation=Quaternion(w=1.0)))
         for k, p in enumerate(q)]
     return path
+
+
+def uav_path_cdr(points: Any, stamp: Time, *, pose_stamps: list[Time] | None = None,
+                 frame_id: str = FRAME_ID) -> bytes:
+    """``serialize_message(uav_path(...))`` written with numpy (a publisher takes the bytes as
+    is). Why: uav_path builds a PoseStamped, a Header, a Pose, a Point and a Quaternion per
+    pose, and the simulator publishes the last 500 poses of every UAV every slot: 16 paths of
+    500 poses cost about 390 ms a slot on the 2-core VM (U = 16, any M, from slot 500 on), more
+    than the physics at M = 10,000."""
+    q = _xyz('points', points)
+    k = q.shape[0]
+    if pose_stamps is not None and len(pose_stamps) != k:
+        raise ValueError(f'pose_stamps: {len(pose_stamps)} stamps for {k} points')
+    sec = np.array([s.sec for s in pose_stamps] if pose_stamps is not None else [stamp.sec] * k,
+                   dtype='<i4')
+    nsec = np.array([s.nanosec for s in pose_stamps] if pose_stamps is not None
+                    else [stamp.nanosec] * k, dtype='<u4')
+    w = _CdrWriter()
+    w.header(stamp, frame_id)
+    w.put('I', k, align=4)
+    if k == 0:
+        return w.bytes()
+    frame = frame_id.encode() + b'\x00'
+
+    def pose_stamped(i: int) -> None:
+        w.put('iI', int(sec[i]), int(nsec[i]), align=4)
+        w.string(frame_id)
+        w.put('7d', *q[i], 0.0, 0.0, 0.0, 1.0, align=8)
+    pose_stamped(0)   # the first one may start 4 bytes off the 8-byte grid
+    if k > 1:
+        # Every further element starts on the 8-byte grid (each one ends with a float64), so
+        # they all have this one layout: stamp, frame_id length and bytes, padding, pose.
+        assert w.n % 8 == 0
+        pose_at = 12 + len(frame) + (-(12 + len(frame)) % 8)
+        dt = np.dtype({'names': ['sec', 'nsec', 'len', 'frame', 'pose'],
+                       'formats': ['<i4', '<u4', '<u4', f'S{len(frame)}', ('<f8', 7)],
+                       'offsets': [0, 4, 8, 12, pose_at], 'itemsize': pose_at + 56})
+        rest = np.zeros(k - 1, dt)
+        rest['sec'], rest['nsec'], rest['len'] = sec[1:], nsec[1:], len(frame)
+        rest['frame'] = frame
+        rest['pose'][:, :3] = q[1:]
+        rest['pose'][:, 6] = 1.0
+        w.parts.append(rest.tobytes())
+        w.n += rest.nbytes
+    return w.bytes()
