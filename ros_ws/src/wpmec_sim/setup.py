@@ -23,7 +23,8 @@ setup(
     entry_points={
         'console_scripts': [
             'simulator = wpmec_sim.simulator_node:main',
-            'recorder = wpmec_sim.recorder_node:main'
+            'recorder = wpmec_sim.recorder_node:main',
+            'fault_injector = wpmec_sim.fault_injector_node:main',
         ],
     },
 )

@@ -8,7 +8,7 @@ twice. Arguments (``ros2 launch wpmec_scheduler wpmec.launch.py --show-args``):
 
 * the scenario: ``config`` (a scenario YAML, as ``wpmec run --config``), ``set`` (space-separated
   ``key=value`` overrides), ``devices``, ``uavs``, ``aps``, ``seed``;
-* the run: every field of ``graph.RunOptions`` but ``summary_path`` (``algorithm``, ``model_dir``,
+* the run: every field of ``graph.RunOptions`` but ``summary_path`` and ``faults`` (``algorithm``, ``model_dir``,
   ``rate``, ``decision_timeout``, ``slots``, ``visualization``, ``record`` (default true, as
   ``wpmec run``), ``bag_dir``, ...), and ``run_dir`` (default ``runs/launch-<time>``;
   ``params.yaml``, ``summary.json`` and, recording, the bag ``bag/`` go there).
@@ -25,7 +25,9 @@ from pathlib import Path
 
 from wpmec_scheduler.graph import RunOptions, node_parameters, nodes_for
 
-_RUN_FIELDS = {f.name: f for f in dataclasses.fields(RunOptions) if f.name != "summary_path"}
+# faults (the fault injector, a test tool of `wpmec run --drop/--delay`) is not a launch argument
+_RUN_FIELDS = {f.name: f for f in dataclasses.fields(RunOptions)
+               if f.name not in ("summary_path", "faults")}
 _SCENARIO_ARGS = {"config": "", "set": "", "devices": "", "uavs": "", "aps": "", "seed": ""}
 
 

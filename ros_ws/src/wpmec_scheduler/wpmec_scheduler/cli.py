@@ -44,6 +44,9 @@ def cmd_run(args) -> int:
     if not args.headless:
         from .run_graph import run_graph
         return run_graph(args, scenario_from_args(args), _run_dir(args.name, args.algorithm))
+    if args.drop or args.delay or args.jitter:
+        raise ConfigError("--drop/--delay/--jitter: messages are lost or late only on the node "
+                          "graph, not with --headless")
     from .algorithms import make_algorithm
     from .policy import single_thread_inference
     from .rollout import run_headless, summarize_envs
@@ -117,6 +120,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="graph: wall-time deadline of a slot's decisions; with --rate R it is "
                    "also kept under 0.9 T/R (default: %(default)s)")
     r.add_argument("--no-viz", action="store_true", help="graph: no markers/paths")
+    f = r.add_argument_group("faults (graph: a fault_injector node between the decision nodes "
+                             "and the rest of the graph)")
+    f.add_argument("--drop", type=float, default=0.0, metavar="P",
+                   help="drop each decision message with probability P (default: %(default)s)")
+    f.add_argument("--delay", type=float, default=0.0, metavar="S",
+                   help="deliver each decision message S seconds late (default: %(default)s)")
+    f.add_argument("--jitter", type=float, default=0.0, metavar="S",
+                   help="plus a uniform extra delay in [0, S] (default: %(default)s)")
     r.set_defaults(func=cmd_run)
 
     c = sub.add_parser("config", help="list every parameter, or --show the resolved scenario")

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from wpmec_sim.config import WpmecConfig, flatten, to_dict
+from wpmec_sim.faults import FaultParams
 from wpmec_sim.ros_params import write_params_file
 
 
@@ -33,6 +34,8 @@ NODES = (
     NodeSpec("wpmec_scheduler", "policy", "policy", "wpmec_scheduler.policy_node"),
 )
 RECORDER = NodeSpec("wpmec_sim", "recorder", "recorder", "wpmec_sim.recorder_node")
+FAULT_INJECTOR = NodeSpec("wpmec_sim", "fault_injector", "fault_injector",
+                          "wpmec_sim.fault_injector_node")
 
 
 @dataclass(frozen=True)
@@ -50,6 +53,7 @@ class RunOptions:
     bag_chunk_size: int = 0   # recorder's MCAP chunk size; 0 = its default
     record_topics: str = ""   # recorder's topics ('' = all of the run)
     checkpoint_path: str = ""  # simulator's checkpoint ('' = none); a restarted one resumes
+    faults: FaultParams | None = None   # a lossy link for the decisions (fault_injector)
 
 
 def node_parameters(cfg: WpmecConfig, opt: RunOptions) -> dict[str, dict]:
@@ -76,11 +80,28 @@ def node_parameters(cfg: WpmecConfig, opt: RunOptions) -> dict[str, dict]:
             params["recorder"]["chunk_size"] = opt.bag_chunk_size
         if opt.record_topics:
             params["recorder"]["topics"] = opt.record_topics
+    if opt.faults is not None:
+        params["fault_injector"] = {
+            **flatten(opt.faults), "slot_length": cfg.world.slot_length,
+            "summary_path": str(Path(opt.summary_path).with_name("faults.json"))
+            if opt.summary_path else ""}
     return params
 
 
+def node_arguments(opt: RunOptions) -> dict[str, list[str]]:
+    """ROS arguments beyond the params file: with a fault injector, each decision node
+    publishes its decision to the injector's input instead (a remapping)."""
+    if opt.faults is None:
+        return {}
+    from wpmec_msgs_py import topics as T
+    from wpmec_sim.fault_injector_node import DECISION_TOPICS, injected_topic
+    return {T.topic(name).publisher: ["-r", f"{name}:={injected_topic(name)}"]
+            for name in DECISION_TOPICS}
+
+
 def nodes_for(opt: RunOptions) -> list[NodeSpec]:
-    return list(NODES) + ([RECORDER] if opt.record else [])
+    return (list(NODES) + ([RECORDER] if opt.record else [])
+            + ([FAULT_INJECTOR] if opt.faults is not None else []))
 
 
 def free_domain_id() -> int:
@@ -119,7 +140,9 @@ class Graph:
     def command(self, spec: NodeSpec, params_file: Path) -> list[str]:
         exe = self.executables.get(spec.name)
         head = [exe] if exe else [sys.executable, "-m", spec.module]
-        return list(self.wrappers.get(spec.name, ())) + head + ["--ros-args", "--params-file", str(params_file)]
+        return (list(self.wrappers.get(spec.name, ())) + head
+                + ["--ros-args", "--params-file", str(params_file)]
+                + node_arguments(self.opt).get(spec.name, []))
 
     def start(self, names: list[str] | None = None) -> None:
         self.run_dir.mkdir(parents=True, exist_ok=True)

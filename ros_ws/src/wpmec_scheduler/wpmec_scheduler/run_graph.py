@@ -76,13 +76,26 @@ def _stop_recorder(graph: Graph, bag_dir: Path) -> str | None:
     return None
 
 
+def _faults(args, cfg):
+    """The fault injector's parameters from --drop/--delay/--jitter (None: no injector)."""
+    from wpmec_sim.config import validate
+    from wpmec_sim.faults import FaultParams
+    drop, delay, jitter = (getattr(args, k, 0.0) for k in ("drop", "delay", "jitter"))
+    if not (drop or delay or jitter):
+        return None
+    faults = FaultParams(drop=drop, delay=delay, jitter=jitter, seed=cfg.world.seed)
+    validate(faults)   # ConfigError naming the field, before anything starts
+    return faults
+
+
 def run_graph(args, cfg, run_dir: Path) -> int:
     from .cli import _progress
+    faults = _faults(args, cfg)
     record = not getattr(args, "no_record", False)
     bag_dir = run_dir / "bag"
     if record:
         _fresh_bag_dir(bag_dir)
-    opt = RunOptions(algorithm=args.algorithm, model_dir=args.model or "", rate=args.rate,
+    opt = RunOptions(faults=faults, algorithm=args.algorithm, model_dir=args.model or "", rate=args.rate,
                      decision_timeout=args.deadline, slots=args.slots,
                      summary_path=str(run_dir / "summary.json"), visualization=not args.no_viz,
                      record=record, bag_dir=str(bag_dir),
