@@ -17,3 +17,7 @@ def middleware_environment(env: dict[str, str]) -> dict[str, str]:
         for v in PROFILE_VARIABLES:
             out[v] = str(FASTDDS_PROFILE)
     return out
+
+
+if __name__ == "__main__":   # the container entrypoint asks where the profile is installed
+    print(FASTDDS_PROFILE)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import time
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,7 +23,7 @@ from rosgraph_msgs.msg import Clock
 from wpmec_msgs_py import topics as T
 from wpmec_msgs_py.contract import DeviceDecisionMsg, InputGuard, UavDecisionMsg
 from wpmec_msgs_py.tables import slot_to_stamp
-from wpmec_msgs_py.viz import scene_markers, uav_path
+from wpmec_msgs_py.viz import scene_markers_cdr, uav_path_cdr
 
 from .checkpoint import CheckpointError, CheckpointWriter, load_checkpoint
 from .config import ConfigError, WpmecConfig, param, to_dict
@@ -32,6 +32,9 @@ from .metrics import summarize
 from .node_main import run_node
 from .ros_params import declare_dataclass, read_dataclass
 from .slot_coordinator import SlotCoordinator
+
+
+PATH_POSES = 500  # poses of each /wpmec/path/uav_<u>
 
 
 @dataclass(frozen=True)
@@ -84,7 +87,8 @@ class SimulatorNode(Node):
         if self.params.visualization:
             self.marker_pub = pub(T.MARKERS)
             self.path_pubs = [pub(T.uav_path_topic(u).name) for u in range(self.cfg.world.num_uavs)]
-            self.paths = [[] for _ in range(self.cfg.world.num_uavs)]
+            # the last PATH_POSES positions of each UAV (bounded: a long run must not grow)
+            self.paths = [deque(maxlen=PATH_POSES) for _ in range(self.cfg.world.num_uavs)]
         for name, cb in ((T.DEVICE_DECISION, self._on_devices), (T.UAV_DECISION, self._on_uavs)):
             t = T.topic(name)
             self.create_subscription(t.msg_class, t.name, cb, t.subscriber_qos)
@@ -223,18 +227,20 @@ class SimulatorNode(Node):
             self._begin_slot()
 
     def _publish_visualization(self, out):
+        # The scene and the paths are written as CDR bytes with numpy (viz.*_cdr): built as
+        # message objects they cost more than the physics at large M or U.
         state = self.core.state
         stamp = slot_to_stamp(out.record.slot, self.T)
         H = self.cfg.world.uav_altitude
         uav_xyz = np.column_stack([state.uav_xy[0], np.full(state.uav_xy.shape[1], H)])
-        self.marker_pub.publish(scene_markers(
+        self.marker_pub.publish(scene_markers_cdr(
             stamp, device_xyz=np.column_stack([state.device_xy[0], np.zeros(state.device_xy.shape[1])]),
             device_energy=state.device_energy[0], device_capacity=self.cfg.device.battery_capacity,
             uav_xyz=uav_xyz, uav_beta=out.record.beta[0], ap_xyz=state.ap_xyz[0],
             laser_xyz=np.array(self.cfg.world.laser_position)))
         for u, p in enumerate(self.path_pubs):
             self.paths[u].append(uav_xyz[u])
-            p.publish(uav_path(np.array(self.paths[u][-500:]), stamp))
+            p.publish(uav_path_cdr(np.array(self.paths[u]), stamp))
 
     # -- exit ------------------------------------------------------------------------------------
     def flush(self, timeout: float = 0.3) -> None:
