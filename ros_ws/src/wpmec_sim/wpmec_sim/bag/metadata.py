@@ -260,14 +260,29 @@ def topic_entry(name: str, type_name: str, qos: list[dict], type_hash: str,
             'message_count': int(count)}
 
 
+def _span(start_ns: int | None, end_ns: int | None) -> tuple[int, int]:
+    if start_ns is None:
+        return INT64_MAX, 0
+    return int(start_ns), int(end_ns) - int(start_ns)
+
+
+def file_entry(path: str, start_ns: int | None, end_ns: int | None, message_count: int) -> dict:
+    """One ``files`` entry (rosbag2 FileInformation); ``start_ns`` None: no message."""
+    start, duration = _span(start_ns, end_ns)
+    return {'path': path, 'starting_time': {'nanoseconds_since_epoch': start},
+            'duration': {'nanoseconds': duration}, 'message_count': int(message_count)}
+
+
 def bag_metadata(*, file_name: str, start_ns: int | None, end_ns: int | None,
                  message_count: int, topics: list[dict], custom_data: Mapping[str, str],
-                 ros_distro: str = ROS_DISTRO) -> dict:
-    """BagMetadata in yaml.hpp's key order. ``start_ns`` None: no message (INT64_MAX, 0)."""
-    if start_ns is None:
-        start, duration = INT64_MAX, 0
-    else:
-        start, duration = int(start_ns), int(end_ns) - int(start_ns)
+                 ros_distro: str = ROS_DISTRO, files: list[dict] | None = None) -> dict:
+    """BagMetadata in yaml.hpp's key order. ``start_ns`` None: no message (INT64_MAX, 0).
+
+    ``files``: the :func:`file_entry` of every file of a split bag, in order (rosbag2's
+    ``relative_file_paths`` and ``files``); None: one file, ``file_name``, holding everything."""
+    start, duration = _span(start_ns, end_ns)
+    if files is None:
+        files = [file_entry(file_name, start_ns, end_ns, message_count)]
     return {
         'version': ROSBAG2_VERSION,
         'storage_identifier': STORAGE_ID,
@@ -277,11 +292,8 @@ def bag_metadata(*, file_name: str, start_ns: int | None, end_ns: int | None,
         'topics_with_message_count': topics,
         'compression_format': '',
         'compression_mode': '',
-        'relative_file_paths': [file_name],
-        'files': [{'path': file_name,
-                   'starting_time': {'nanoseconds_since_epoch': start},
-                   'duration': {'nanoseconds': duration},
-                   'message_count': int(message_count)}],
+        'relative_file_paths': [f['path'] for f in files],
+        'files': [dict(f) for f in files],
         'custom_data': dict(custom_data),
         'ros_distro': ros_distro,
     }

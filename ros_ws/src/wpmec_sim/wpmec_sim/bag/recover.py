@@ -9,6 +9,8 @@ at the DataEnd record (after which a complete file has only its summary).
 
 Every message read is written, in file order and with its original log/publish times, to a new
 bag with :class:`~wpmec_sim.bag.writer.BagWriter` (new ``<bag>_0.mcap`` + ``metadata.yaml``).
+:func:`recover_file` does the same for one file of a split bag, in place and under its own name
+(what a recorder continuing a killed one's bag does with the unfinished file, :mod:`.resume`).
 """
 from __future__ import annotations
 
@@ -29,7 +31,7 @@ from .metadata import BagError, load_yaml, parse_qos_profiles
 from .reader import MCAP_MAGIC, _decompress
 from .writer import DEFAULT_CHUNK_SIZE, BagWriter
 
-__all__ = ['recover_bag', 'RecoverReport']
+__all__ = ['recover_bag', 'recover_file', 'RecoverReport']
 
 _REC = struct.Struct('<BQ')
 _MSG = struct.Struct('<HIQQ')
@@ -66,8 +68,9 @@ class RecoverReport:
 
 class _Recovery:
     def __init__(self, out_dir: Path, compression: str | None, chunk_size: int,
-                 report: RecoverReport):
+                 report: RecoverReport, file_name: str | None = None):
         self.out_dir = out_dir
+        self.file_name = file_name
         self.compression = compression
         self.chunk_size = chunk_size
         self.report = report
@@ -82,7 +85,7 @@ class _Recovery:
     def _writer(self) -> BagWriter:
         if self.writer is None:
             self.writer = BagWriter(self.out_dir, compression=self.compression or 'zstd',
-                                    chunk_size=self.chunk_size)
+                                    chunk_size=self.chunk_size, file_name=self.file_name)
         return self.writer
 
     # -- records ------------------------------------------------------------------------------
@@ -326,4 +329,35 @@ def recover_bag(bag_dir: str | os.PathLike, out_dir: str | os.PathLike | None = 
         for item in target.iterdir():
             os.replace(item, src_dir / item.name)
         shutil.rmtree(target.parent)
+    return report
+
+
+def recover_file(path: str | os.PathLike, *, chunk_size: int = DEFAULT_CHUNK_SIZE,
+                 keep_original: bool = False) -> RecoverReport:
+    """Rebuild one unfinished .mcap of a bag directory in place, under the same name: every
+    readable message (as :func:`recover_bag`) into a complete file that replaces it atomically
+    (``keep_original``: the old one stays as ``<name>.orig``). The bag's metadata.yaml and other
+    files are not touched. Raises BagError when the file is not an MCAP (nothing to recover)."""
+    src = Path(path)
+    if not src.is_file():
+        raise BagError(f'{src}: no such file')
+    tmp_root = src.parent / f'.recover-{src.name}.tmp'
+    if tmp_root.exists():
+        shutil.rmtree(tmp_root)
+    target = tmp_root / 'bag'
+    report = RecoverReport(sources=[src], out_dir=src.parent)
+    rec = _Recovery(target, None, chunk_size, report, file_name=src.name)
+    try:
+        rec.scan(src)
+        rec.finish()
+        if keep_original:
+            os.replace(src, src.with_name(src.name + '.orig'))
+        os.replace(target / src.name, src)
+    finally:
+        if rec.writer is not None and not rec.writer.closed:
+            try:
+                rec.writer.close()
+            except Exception:  # noqa: BLE001
+                pass
+        shutil.rmtree(tmp_root, ignore_errors=True)
     return report

@@ -23,6 +23,13 @@ sequential_writer.cpp`` and ``rosbag2_storage_mcap/src/mcap_storage.cpp``):
   bag was closed. ``compression_format``/``compression_mode`` are ``""``: MCAP chunk compression
   is internal to the storage file, rosbag2 only fills these for its own file/message compression.
 
+Split bags (a recorder that continues the bag of a killed one, :mod:`.resume`): the new file is
+``<bag_name>_<k>.mcap`` in the existing directory, ``prior_files`` describe the complete files
+before it, and ``metadata.yaml`` lists them all (``relative_file_paths``, ``files``) with the
+per-topic counts summed over every file, as rosbag2's SequentialWriter does after a split. A
+topic already in a prior file keeps that file's QoS profiles and type hash in the new channel,
+so that every channel of a topic and metadata.yaml agree (rosbag2 readers require it).
+
 Crash safety: the file is unbuffered at the Python level; every completed chunk (and its message
 indexes) is handed to the OS as soon as it is complete, and, with ``fsync=True``, fsync'ed. A
 SIGKILL loses at most the messages of the chunk in progress (``pending_message_count``);
@@ -33,16 +40,18 @@ from __future__ import annotations
 import os
 import threading
 from importlib.metadata import PackageNotFoundError, version as _pkg_version
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from mcap.writer import CompressionType, Writer as _McapWriter
 
-from .metadata import (BagError, ROS_DISTRO, bag_metadata, dump_yaml, metadata_yaml_text,
-                       normalize_qos_list, serialize_qos_profiles, topic_entry)
+from .metadata import (BagError, ROS_DISTRO, bag_metadata, dump_yaml, file_entry,
+                       metadata_yaml_text, normalize_qos_list, serialize_qos_profiles,
+                       topic_entry)
 from .schema import check_type_hash, message_definition, normalize_type_name, type_hash as _th
 
-__all__ = ['BagWriter', 'DEFAULT_CHUNK_SIZE', 'LIBRARY']
+__all__ = ['BagWriter', 'PriorFile', 'DEFAULT_CHUNK_SIZE', 'LIBRARY']
 
 DEFAULT_CHUNK_SIZE = 768 * 1024  # libmcap's McapWriterOptions::chunkSize default (rosbag2's)
 try:
@@ -54,6 +63,19 @@ LIBRARY = f'wpmec_sim.bag 0.1 (rosbag2 jazzy layout); mcap-python/{_MCAP_VERSION
 _COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
                 'none': CompressionType.NONE, '': CompressionType.NONE,
                 None: CompressionType.NONE}
+
+
+@dataclass
+class PriorFile:
+    """A complete file of a split bag, before the one being written: its name (relative to
+    the bag directory), first/last log time (None: no message), message count, and per topic
+    ``{'type', 'qos', 'hash', 'count'}`` as in :attr:`BagWriter.topics`."""
+
+    name: str
+    start_ns: int | None
+    end_ns: int | None
+    message_count: int
+    topics: dict[str, dict] = field(default_factory=dict)
 
 
 class _ChunkSyncStream:
@@ -112,7 +134,10 @@ class BagWriter:
     def __init__(self, bag_dir: str | os.PathLike, *, compression: str = 'zstd',
                  chunk_size: int = DEFAULT_CHUNK_SIZE,
                  custom_data: Mapping[str, str] | None = None, fsync: bool = False,
-                 ros_distro: str = ROS_DISTRO):
+                 ros_distro: str = ROS_DISTRO, file_name: str | None = None,
+                 prior_files: Sequence[PriorFile] = ()):
+        """``file_name`` / ``prior_files`` (a split, see the module docstring): the directory
+        may exist (the file may not); otherwise the directory must not exist yet."""
         if compression not in _COMPRESSION:
             raise BagError(f"compression must be 'zstd', 'lz4' or 'none', not {compression!r}")
         if not isinstance(chunk_size, int) or chunk_size <= 0:
@@ -122,11 +147,19 @@ class BagWriter:
             if not isinstance(k, str) or not isinstance(v, str):
                 raise BagError(f'custom_data must map str to str; got {k!r}: {v!r}')
         self.bag_dir = Path(bag_dir)
-        if self.bag_dir.exists():
+        split = file_name is not None or bool(prior_files)
+        if self.bag_dir.exists() and not (split and self.bag_dir.is_dir()):
             raise BagError(f"bag directory already exists ({self.bag_dir}), can't overwrite "
                            f"an existing bag")
         name = self.bag_dir.resolve().name
-        self.file_name = f'{name}_0.mcap'
+        self.file_name = file_name or f'{name}_0.mcap'
+        self.prior_files: list[PriorFile] = list(prior_files)
+        self._prior_topics: dict[str, dict] = {}
+        for pf in self.prior_files:
+            for tname, t in pf.topics.items():
+                e = self._prior_topics.setdefault(tname, {**t, 'count': 0})
+                e['count'] += int(t['count'])
+        self._prior_count = sum(int(pf.message_count) for pf in self.prior_files)
         self.mcap_path = self.bag_dir / self.file_name
         self.metadata_path = self.bag_dir / 'metadata.yaml'
         self.compression = compression or 'none'
@@ -140,7 +173,7 @@ class BagWriter:
         self._count = 0
         self._flushed = 0
         self._closed = False
-        self.bag_dir.mkdir(parents=True)
+        self.bag_dir.mkdir(parents=True, exist_ok=split)
         try:
             self._stream = _ChunkSyncStream(self.mcap_path, fsync)
         except OSError as exc:
@@ -161,12 +194,19 @@ class BagWriter:
         ``TopicEndpointInfo``; see :func:`.metadata.normalize_qos`). ``type_hash``: RIHS01 string;
         None looks it up (:func:`.schema.type_hash`), '' stores none. ``schema_text``: the
         complete definition; None builds it from the installed .msg files.
-        Registering the same topic again with the same type is a no-op (as in rosbag2).
+        Registering the same topic again with the same type is a no-op (as in rosbag2). A topic
+        of a prior file keeps that file's QoS profiles and type hash (the given ones are unused).
         """
         if not isinstance(name, str) or not name.startswith('/'):
             raise BagError(f'topic name must be an absolute ROS name like "/chatter", '
                            f'not {name!r}')
         normalize_type_name(type_name)
+        prior = self._prior_topics.get(name)
+        if prior is not None:
+            if prior['type'] != type_name:
+                raise BagError(f'topic {name} has type {prior["type"]} in the earlier files of '
+                               f'{self.bag_dir}, not {type_name}')
+            offered_qos_profiles, type_hash = prior['qos'], prior['hash']
         qos = normalize_qos_list(offered_qos_profiles)
         if type_hash is None:
             type_hash = _th(type_name)
@@ -235,12 +275,19 @@ class BagWriter:
     # -- state --------------------------------------------------------------------------------
     @property
     def message_count(self) -> int:
+        """Messages in the bag: prior files included."""
+        return self._prior_count + self._count
+
+    @property
+    def file_message_count(self) -> int:
+        """Messages written to this writer's own file."""
         return self._count
 
     @property
     def flushed_message_count(self) -> int:
-        """Messages in completed chunks, i.e. on disk (in the OS) and recoverable after a kill."""
-        return self._flushed
+        """Messages in completed chunks, i.e. on disk (in the OS) and recoverable after a kill
+        (prior files included)."""
+        return self._prior_count + self._flushed
 
     @property
     def pending_message_count(self) -> int:
@@ -249,8 +296,13 @@ class BagWriter:
 
     @property
     def topics(self) -> dict[str, dict]:
-        return {k: {kk: vv for kk, vv in v.items() if kk != 'channel_id'}
-                for k, v in self._topics.items()}
+        """name -> {type, qos, hash, count}: every topic of the bag, counts over all files."""
+        out = {k: dict(v) for k, v in self._prior_topics.items()}
+        for k, v in self._topics.items():
+            e = out.setdefault(k, {kk: vv for kk, vv in v.items()
+                                   if kk not in ('channel_id', 'count')} | {'count': 0})
+            e['count'] += v['count']
+        return out
 
     @property
     def closed(self) -> bool:
@@ -259,10 +311,17 @@ class BagWriter:
     def metadata(self) -> dict:
         """The BagMetadata (rosbag2_bagfile_information) for what was written so far."""
         topics = [topic_entry(n, t['type'], t['qos'], t['hash'], t['count'])
-                  for n, t in self._topics.items()]
-        return bag_metadata(file_name=self.file_name, start_ns=self._start, end_ns=self._end,
-                            message_count=self._count, topics=topics,
-                            custom_data=self.custom_data, ros_distro=self.ros_distro)
+                  for n, t in self.topics.items()]
+        files = [file_entry(pf.name, pf.start_ns, pf.end_ns, pf.message_count)
+                 for pf in self.prior_files]
+        files.append(file_entry(self.file_name, self._start, self._end, self._count))
+        starts = [t for t in [pf.start_ns for pf in self.prior_files] + [self._start]
+                  if t is not None]
+        ends = [t for t in [pf.end_ns for pf in self.prior_files] + [self._end] if t is not None]
+        return bag_metadata(file_name=self.file_name, start_ns=min(starts, default=None),
+                            end_ns=max(ends, default=None), message_count=self.message_count,
+                            topics=topics, custom_data=self.custom_data,
+                            ros_distro=self.ros_distro, files=files)
 
     # -- closing ------------------------------------------------------------------------------
     def close(self) -> None:
