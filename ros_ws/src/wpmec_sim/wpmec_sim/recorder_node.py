@@ -18,8 +18,20 @@ had a publisher is not in the bag. ``custom_data`` carries the run's scenario (Y
 and device side, for ``wpmec bag info|compare|whatif``.
 
 SIGINT / SIGTERM: the recorder keeps taking what has already arrived until nothing came for
-``drain_s``, then closes the bag (last chunk, summary, ``metadata.yaml``) and exits 0. After a
-SIGKILL, ``wpmec bag recover <bag_dir>`` gets back every completed chunk (``chunk_size``).
+``drain_s``, then closes the bag (last chunk, summary, ``metadata.yaml``) and exits 0.
+
+SIGKILL, then a restart on the same ``bag_dir``: the new recorder continues the bag
+(:func:`wpmec_sim.bag.resume.resume_bag`): it rebuilds the killed one's unfinished file from its
+completed chunks and records into the next file of the same bag (a rosbag2 split,
+``<bag>_<k+1>.mcap``; metadata.yaml at close lists every file). What the killed recorder lost
+(its chunk in progress, at most ``flush_period`` of messages, and what was published while no
+recorder ran) comes back from the publishers: they are transient_local with a history of
+``HISTORY_S`` seconds (``wpmec_msgs_py.topics``), and this recorder subscribes transient_local,
+so at matching they send it their history again. Of that history, what the earlier files already
+hold (same topic, same CDR bytes, among their last ``depth`` messages) is dropped, once per copy,
+during the first ``dedupe_s`` after a topic's first message. A bag that was closed cleanly is
+refused (record into a new directory); one that cannot be continued is refused with the reason.
+Without a restart, ``wpmec bag recover <bag_dir>`` gets back every completed chunk.
 
     ros2 run wpmec_sim recorder --ros-args -p bag_dir:=runs/x/bag -p num_uavs:=4
 """
@@ -28,6 +40,7 @@ from __future__ import annotations
 import signal
 import sys
 import time
+from collections import Counter
 from dataclasses import dataclass
 
 import rclpy
@@ -38,7 +51,8 @@ from rclpy.signals import SignalHandlerOptions
 from wpmec_msgs_py import topics as T
 from wpmec_msgs_py.topics import QOS_DEPTH
 
-from .bag import BagError, BagWriter, qos_from_endpoints, type_hash
+from .bag import BagError, qos_from_endpoints, type_hash
+from .bag.resume import digest, resume_bag
 from .config import ConfigError, param
 from .ros_params import declare_dataclass, read_dataclass
 
@@ -48,8 +62,9 @@ __all__ = ['RecorderParams', 'RecorderNode', 'resolve_topics', 'reader_qos', 'ma
 @dataclass(frozen=True)
 class RecorderParams:
     """The recorder node's parameters."""
-    bag_dir: str = param("", "bag directory to create (must not exist yet); '' = "
-                         "rosbag2_<date>-<time> in the working directory, as ros2 bag record")
+    bag_dir: str = param("", "bag directory to create, or the unfinished bag of a killed "
+                         "recorder to continue; '' = rosbag2_<date>-<time> in the working "
+                         "directory, as ros2 bag record")
     topics: str = param("all", "'all' (every wpmec topic of a run with num_uavs UAVs) or a "
                         "comma-separated list of wpmec topic names")
     num_uavs: int = param(4, "UAVs of the run: 'all' includes /wpmec/path/uav_0..num_uavs-1",
@@ -64,6 +79,13 @@ class RecorderParams:
                           "custom_data")
     drain_s: float = param(0.3, "at SIGINT/SIGTERM, keep recording until nothing arrived for "
                            "this long (bounded by 10x), then close", ge=0, le=60, unit="s")
+    flush_period: float = param(1.0, "end the chunk in progress after this long at most: a "
+                                "SIGKILL loses no more (the publishers' history, HISTORY_S, must "
+                                "cover it and the restart); 0 = only when chunk_size is reached",
+                                ge=0, le=3600, unit="s")
+    dedupe_s: float = param(30.0, "after continuing a bag: for this long after a topic's first "
+                            "message, drop a message the earlier files already hold (the "
+                            "publishers' history sent again)", ge=0, le=3600, unit="s")
     poll_period: float = param(0.005, "how often to take what has arrived (log times are the "
                                "middleware's receive times either way)", gt=0, le=1, unit="s")
 
@@ -90,9 +112,11 @@ def resolve_topics(spec: str, num_uavs: int) -> list[T.Topic]:
 
 
 def reader_qos(t: T.Topic) -> QoSProfile:
-    """The registry's profile of the topic, with a history of at least QOS_DEPTH: the depth is
-    the reader's own (it does not enter matching), and a recorder must not overwrite samples
-    that a burst (e.g. a replay at --rate 0 of /clock, depth 10) queues faster than it takes them."""
+    """The registry's profile of the topic (the publishers' own, transient_local: a recorder
+    started late or restarted gets their history), with a history of at least QOS_DEPTH: the
+    depth is the reader's own (it does not enter matching), and a recorder must not overwrite
+    samples that a burst (a replay at --rate 0, the history at matching) queues faster than it
+    takes them."""
     q = t.qos
     return QoSProfile(history=q.history, depth=max(q.depth, T.QOS_DEPTH),
                       reliability=q.reliability, durability=q.durability, deadline=q.deadline,
@@ -117,11 +141,22 @@ class RecorderNode(Node):
                 custom[key] = getattr(self.params, key)
         bag_dir = self.params.bag_dir or default_bag_dir()
         try:
-            self.writer = BagWriter(bag_dir, compression=self.params.compression,
-                                    chunk_size=self.params.chunk_size, custom_data=custom,
-                                    fsync=self.params.fsync)
+            opened = resume_bag(bag_dir, compression=self.params.compression,
+                                chunk_size=self.params.chunk_size, custom_data=custom,
+                                fsync=self.params.fsync,
+                                history={t.name: t.qos.depth for t in self.topics})
         except BagError as exc:
             raise ConfigError(f"bag_dir: {exc}") from None
+        except OSError as exc:
+            raise ConfigError(f"bag_dir: {bag_dir}: {exc.strerror or exc}") from None
+        self.writer = opened.writer
+        if opened.resumed:
+            self.get_logger().info(opened.summary())
+        # topic -> digests of the earlier files' last messages (see the module docstring)
+        self._known: dict[str, Counter] = opened.seen
+        self._dedupe_until: dict[str, float] = {}
+        self.duplicates = 0
+        self.last_flush = time.monotonic()
         self.received = 0
         self.last_receive = time.monotonic()
         self._registered: set[str] = set()
@@ -151,13 +186,33 @@ class RecorderNode(Node):
         self.writer.add_topic(t.name, t.type_name, qos, th)
         self._registered.add(t.name)
 
+    def _duplicate(self, t: T.Topic, data: bytes) -> bool:
+        """A message of the publishers' history that the earlier files of the bag hold."""
+        known = self._known.get(t.name)
+        if not known:
+            return False
+        now = time.monotonic()
+        if now > self._dedupe_until.setdefault(t.name, now + self.params.dedupe_s):
+            del self._known[t.name]
+            return False
+        key = digest(data)
+        if known[key] <= 0:
+            return False
+        known[key] -= 1
+        if not known[key]:
+            del known[key]
+        self.duplicates += 1
+        return True
+
     def _record(self, t: T.Topic, data: bytes, info: dict) -> None:
         received = info.get("received_timestamp") or time.time_ns()
+        self.last_receive = time.monotonic()
+        if self._duplicate(t, data):
+            return
         if t.name not in self._registered:
             self._register(t)
         self.writer.write(t.name, data, received, info.get("source_timestamp") or received)
         self.received += 1
-        self.last_receive = time.monotonic()
 
     def _callback(self, t: T.Topic):
         # Messages the executor takes (when it spins for the parameter services) are recorded
@@ -181,13 +236,22 @@ class RecorderNode(Node):
                 n += 1
         return n
 
+    def flush_if_due(self, now: float) -> None:
+        """End the chunk in progress once it is ``flush_period`` old (bounds a SIGKILL's loss)."""
+        period = self.params.flush_period
+        if period and now - self.last_flush >= period:
+            self.last_flush = now
+            if self.writer.pending_message_count:
+                self.writer.flush()
+
     # -- closing --------------------------------------------------------------------------------
     def close(self) -> None:
         if not self.writer.closed:
             self.writer.close()
             counts = ", ".join(f"{n}: {v['count']}" for n, v in self.writer.topics.items())
+            dup = f"; {self.duplicates} already recorded were dropped" if self.duplicates else ""
             self.get_logger().info(f"closed {self.writer.bag_dir}: "
-                                   f"{self.writer.message_count} messages ({counts})")
+                                   f"{self.writer.message_count} messages ({counts}){dup}")
 
 
 def main(args=None):
@@ -213,6 +277,7 @@ def main(args=None):
             if not node.poll():
                 time.sleep(period)
             now = time.monotonic()
+            node.flush_if_due(now)
             if now >= next_spin:     # discovery of new publishers, parameter services
                 node._discover()
                 executor.spin_once(timeout_sec=0)

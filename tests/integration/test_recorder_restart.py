@@ -1,0 +1,178 @@
+"""The recorder is SIGKILLed in the middle of a recorded run and restarted on the same bag_dir:
+the bag still has every slot, exactly once, and every message the nodes published.
+
+The restarted recorder continues the bag as a rosbag2 split (bag_0.mcap rebuilt from its
+completed chunks, bag_1.mcap new); what the killed one lost (its chunk in progress and what was
+published while no recorder ran) comes back from the publishers' transient_local history, and
+what of that history bag_0 already holds is not written twice.
+"""
+import json
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.serialization import deserialize_message
+from mcap_ros2.reader import read_ros2_messages
+from rosbags.rosbag2 import Reader as RosbagsReader
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import Float64MultiArray
+
+from wpmec_msgs_py import topics as T
+from wpmec_msgs_py.contract import MetricsMsg
+from wpmec_msgs_py.tables import stamp_to_slot
+from wpmec_sim.bag import open_bag
+from wpmec_sim.config import make_config
+
+pytestmark = pytest.mark.ros
+
+SLOTS = 300
+
+
+class MetricsWatcher:
+    """The last slot index /wpmec/metrics carried, seen from the test process."""
+
+    def __init__(self, domain):
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node("restart_watcher", context=self.ctx)
+        self.slot = -1
+        t = T.topic(T.METRICS)
+
+        def on_metrics(msg):
+            self.slot = max(self.slot, MetricsMsg.from_msg(msg).slot)
+        self.node.create_subscription(t.msg_class, t.name, on_metrics, t.subscriber_qos)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+
+    def until(self, pred, timeout):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and not pred():
+            self.executor.spin_once(timeout_sec=0.05)
+        return pred()
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+def published_by_nodes(graph, summary) -> dict[str, int]:
+    """What each node says it published: the simulator's summary, the decision nodes' exit line."""
+    counts = dict(summary["published"])
+    for name in ("device_scheduler", "policy"):
+        found = re.findall(r"published (\d+) messages on (\S+)", graph.logs[name].read_text())
+        assert found, graph.log_tail(name)
+        n, topic = found[-1]
+        counts[topic] = int(n)
+    return counts
+
+
+def diagnose(bag_dir, counts, published) -> dict:
+    """For a count mismatch: per topic (bag, published, per-file counts, messages that are in
+    the bag more than once with the file of each copy)."""
+    out = {}
+    for name in sorted(set(counts) | set(published)):
+        if counts.get(name) == published.get(name):
+            continue
+        copies: dict[bytes, list[str]] = {}
+        per_file = {}
+        for f in sorted(bag_dir.glob("*.mcap")):
+            n = 0
+            for m in open_bag(f).messages([name]) if name in {t.name for t in open_bag(f).topics} else ():
+                copies.setdefault(m.data, []).append(f"{f.name}@{m.log_time_ns}")
+                n += 1
+            per_file[f.name] = n
+        twice = [v for v in copies.values() if len(v) > 1]
+        out[name] = (counts.get(name), published.get(name), per_file, twice[:5])
+    return out
+
+
+def test_recorder_killed_and_restarted_bag_has_every_slot(start_graph, tmp_path, ros_domain,
+                                                          capsys):
+    t_test = time.monotonic()
+    cfg = make_config(overrides=["world.num_devices=15", "world.num_uavs=2"])
+    Tslot = cfg.world.slot_length
+    bag_dir = tmp_path / "bag"
+    watcher = MetricsWatcher(ros_domain)
+    try:
+        g = start_graph(cfg, algorithm="greedy", slots=SLOTS, rate=20.0, decision_timeout=0.04,
+                        visualization=True, record=True, bag_dir=str(bag_dir))
+        assert watcher.until(lambda: watcher.slot >= 40, 60), (watcher.slot,
+                                                               g.log_tail("simulator"))
+        killed_at = time.time_ns()
+        g.kill("recorder")                                  # SIGKILL: no goodbye
+        kill_slot = watcher.slot
+        assert watcher.until(lambda: watcher.slot >= kill_slot + 20, 10)   # 1 s without it
+        restarted_at = time.time_ns()
+        g.restart("recorder")
+        restart_slot = watcher.slot
+    finally:
+        watcher.close()
+    assert 30 <= kill_slot <= 60, kill_slot
+    assert g.wait("simulator", 60) == 0, g.log_tail("simulator")
+    g.kill("recorder", signal.SIGINT)                 # what `wpmec run` does after the simulator
+    assert g.procs["recorder"].returncode == 0, g.log_tail("recorder", 40)
+    g.stop()
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    published = published_by_nodes(g, summary)
+    log = g.logs["recorder"].read_text()
+    assert "Traceback" not in log, log
+    assert "continuing" in log and "recovered bag_0.mcap" in log, log
+
+    # -- the bag: two files, every message published, nothing twice ------------------------------
+    bag = open_bag(bag_dir)
+    assert [p.name for p in bag.files] == ["bag_0.mcap", "bag_1.mcap"]
+    counts = {t.name: t.count for t in bag.topics}
+    assert counts == published, (diagnose(bag_dir, counts, published), log[-3000:])
+    state_slots, metric_rows = [], {}
+    for m in bag.messages([T.STATE, T.METRICS]):
+        if m.topic == T.STATE:
+            state_slots.append(stamp_to_slot(deserialize_message(m.data, PointCloud2).header.stamp,
+                                             Tslot))
+        else:
+            mm = MetricsMsg.from_msg(deserialize_message(m.data, Float64MultiArray))
+            assert mm.slot not in metric_rows, f"slot {mm.slot} twice"
+            metric_rows[mm.slot] = mm
+    lost_state = sorted(set(range(SLOTS)) - set(state_slots))
+    lost_metrics = sorted(set(range(SLOTS)) - set(metric_rows))
+    assert sorted(state_slots) == list(range(SLOTS)), (lost_state, len(state_slots))
+    assert sorted(metric_rows) == list(range(SLOTS)), lost_metrics
+    # The metrics in the bag are the simulator's, misses included ("missed" marks them).
+    per_slot = summary["per_slot"]
+    missed = np.array([metric_rows[s]["missed"] for s in range(SLOTS)])
+    assert list(missed) == [p["missed"] for p in per_slot]
+    assert missed.sum() == per_slot[-1]["deadline_misses"] == metric_rows[SLOTS - 1]["deadline_misses"]
+    # Other readers agree: rosbags (the directory) and mcap_ros2 (file by file).
+    total = sum(published.values())
+    with RosbagsReader(bag_dir) as r:
+        assert r.message_count == total
+        assert {c.topic: c.msgcount for c in r.connections} == published
+    decoded = sum(len(list(read_ros2_messages(str(f)))) for f in bag.files)
+    assert decoded == total
+
+    # -- what it cost --------------------------------------------------------------------------
+    first_new = min(m.log_time_ns for m in open_bag(bag_dir / "bag_1.mcap").messages())
+    in_first = open_bag(bag_dir / "bag_0.mcap").message_count
+    dropped = int(re.findall(r"(\d+) already recorded were dropped", log)[-1])
+    with capsys.disabled():
+        print(f"\n[recorder restart] killed at slot {kill_slot}, restarted at slot "
+              f"{restart_slot}; slots lost from the bag: {len(lost_state)} state, "
+              f"{len(lost_metrics)} metrics; kill -> first new message written "
+              f"{(first_new - killed_at) / 1e9:.2f} s (restart -> first {(first_new - restarted_at) / 1e9:.2f} s); "
+              f"bag_0 kept {in_first} messages, {dropped} resent ones dropped as duplicates; "
+              f"test {time.monotonic() - t_test:.1f} s")
+    assert dropped > 0      # the history overlapped bag_0: the dedupe was exercised
+
+    # -- a third recorder on the finished bag is refused, with one line ---------------------------
+    proc = subprocess.run([sys.executable, "-m", "wpmec_sim.recorder_node", "--ros-args", "-p",
+                           f"bag_dir:={bag_dir}"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert "bag_dir: bag directory already exists" in proc.stderr and "closed cleanly" in proc.stderr
+    assert "Traceback" not in proc.stderr + proc.stdout
+    assert [p.name for p in open_bag(bag_dir).files] == ["bag_0.mcap", "bag_1.mcap"]
