@@ -183,9 +183,10 @@ def test_topic_info_counts_and_qos(graph, capsys):
     assert "Endpoint type: PUBLISHER" in pubs
     assert [ln.split(": ")[1] for ln in subs.splitlines() if ln.startswith("Node name: ")] == \
         ["device_scheduler", "policy"]
-    for block in (pubs, subs):
+    # Publishers keep a history for late joiners (transient_local); the nodes subscribe volatile.
+    for block, durability in ((pubs, "TRANSIENT_LOCAL"), (subs, "VOLATILE")):
         assert block.count("  Reliability: RELIABLE\n") == block.count("Node name: ")
-        assert block.count("  Durability: VOLATILE\n") == block.count("Node name: ")
+        assert block.count(f"  Durability: {durability}\n") == block.count("Node name: ")
         assert "Node namespace: /\n" in block and "Topic type hash: RIHS01_" in block
 
 

@@ -488,10 +488,11 @@ class GraphNode:
                 raise IntrospectionError(f"topic {topic!r} did not appear within {timeout} s")
             self.spin(0.05)
 
-    def subscription_qos(self, topic: str, args) -> Any:
+    def subscription_qos(self, topic: str, args, *, live: bool = False) -> Any:
         """ros2cli's choice: sensor-data depth, reliability/durability of the publishers when
         they all agree (so a reliable or transient-local publisher is matched in kind), unless
-        given on the command line."""
+        given on the command line. ``live`` (hz, bw): volatile unless given, since the history
+        a transient-local publisher sends at matching arrives as a burst, not at its rate."""
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
         pubs = self.node.get_publishers_info_by_topic(topic)
         rel = {p.qos_profile.reliability for p in pubs}
@@ -499,7 +500,8 @@ class GraphNode:
         reliability = (ReliabilityPolicy.RELIABLE if rel == {ReliabilityPolicy.RELIABLE}
                        else ReliabilityPolicy.BEST_EFFORT)
         durability = (DurabilityPolicy.TRANSIENT_LOCAL
-                      if dur == {DurabilityPolicy.TRANSIENT_LOCAL} else DurabilityPolicy.VOLATILE)
+                      if dur == {DurabilityPolicy.TRANSIENT_LOCAL} and not live
+                      else DurabilityPolicy.VOLATILE)
         if getattr(args, "qos_reliability", None):
             reliability = ReliabilityPolicy[args.qos_reliability.upper()]
         if getattr(args, "qos_durability", None):
@@ -755,8 +757,8 @@ def _run_measure(args, out, err, *, on_data, report, announce: bool = False,
     topic = expand_name(args.topic_name)
     with GraphNode(args.spin_time) as g:
         cls = message_class(g.wait_for_type(topic, args.timeout, err))
-        g.node.create_subscription(cls, topic, on_data, g.subscription_qos(topic, args),
-                                   raw=True)
+        g.node.create_subscription(cls, topic, on_data,
+                                   g.subscription_qos(topic, args, live=True), raw=True)
         if announce:
             print(f"Subscribed to [{topic}]", file=out, flush=True)
         start = next_report = time.monotonic()
