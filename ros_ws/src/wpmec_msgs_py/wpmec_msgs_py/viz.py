@@ -261,9 +261,10 @@ def scene_markers_cdr(stamp: Time, *, device_xyz: Any, device_energy: Any,
     """``serialize_message(scene_markers(...))``, byte for byte, written with numpy: a
     publisher takes it as is (``Publisher.publish(bytes)``). Why: scene_markers builds a Point
     and a ColorRGBA object per device and rclpy converts each one again when it publishes:
-    about 100 + 35 ms a slot at M = 10,000 and 2.8 + 0.7 s at M = 100,000 on the 2-core VM
-    (the physics of a headless slot at M = 10,000 takes about 23 ms); this takes about 1 ms
-    at M = 10,000. tests/unit/test_msg_sizes.py checks it against serialize_message."""
+    88 ms of CPU a slot at M = 10,000 and 0.92 s at M = 100,000 (build + serialize, 2-core
+    VM), against 2.4 ms and 11 ms for this (a headless slot of the physics and the schedulers
+    at M = 10,000 costs about 24 ms). tests/unit/test_msg_sizes.py checks it against
+    serialize_message."""
     specs = _scene_specs(device_xyz, device_energy, device_capacity, uav_xyz, uav_beta, ap_xyz,
                          laser_xyz, uav_energy, uav_capacity, style)
     w = _CdrWriter()
@@ -306,8 +307,8 @@ def uav_path_cdr(points: Any, stamp: Time, *, pose_stamps: list[Time] | None = N
     """``serialize_message(uav_path(...))`` written with numpy (a publisher takes the bytes as
     is). Why: uav_path builds a PoseStamped, a Header, a Pose, a Point and a Quaternion per
     pose, and the simulator publishes the last 500 poses of every UAV every slot: 16 paths of
-    500 poses cost about 390 ms a slot on the 2-core VM (U = 16, any M, from slot 500 on), more
-    than the physics at M = 10,000."""
+    500 poses cost 327 ms of CPU a slot (U = 16, any M, from slot 500 on; 2-core VM), more than
+    the physics at M = 10,000; this costs 1.8 ms."""
     q = _xyz('points', points)
     k = q.shape[0]
     if pose_stamps is not None and len(pose_stamps) != k:
