@@ -119,7 +119,7 @@ def test_check_names_topic_size_and_limit():
     assert (e.value.topic, e.value.size, e.value.limit) == ("/wpmec/state", state, 100_000)
     text = str(e.value)
     assert "/wpmec/state" in text and f"{state:,}" in text and "100,000" in text
-    assert "M = 10,000" in text
+    assert "at M = 10,000, U = 16" in text
     sizes.check_sizes({"/a": 10, "/b": 20}, limit=20)  # at the limit: fine
     with pytest.raises(sizes.MessageTooLarge, match="/b"):
         sizes.check_sizes({"/a": 30, "/b": 40}, limit=20)  # the largest one is named

@@ -226,8 +226,6 @@ def check_config(cfg: Any, *, visualization: bool = True,
     returns the sizes."""
     sizes = topic_sizes_for(cfg, visualization=visualization)
     w = cfg.world
-    check_sizes(sizes, limit, detail=f' (M = {w.num_devices:,}, U = {w.num_uavs}'
-                + ('' if not visualization else '; sim.visualization=false leaves out '
-                   '/wpmec/markers') + ')')
+    check_sizes(sizes, limit, detail=f' at M = {w.num_devices:,}, U = {w.num_uavs}')
     return sizes
 
