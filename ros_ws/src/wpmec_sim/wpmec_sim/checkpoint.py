@@ -121,6 +121,14 @@ def load_checkpoint(path: str | os.PathLike, cfg: WpmecConfig) -> Checkpoint | N
                       slot_metrics=_read_journal(journal_path(path), slot, where))
 
 
+def read_slot_journal(path: str | os.PathLike) -> list[dict]:
+    """Every slot's metrics in the journal of the checkpoint at ``path`` (a run's record)."""
+    p = journal_path(path)
+    if not p.exists():
+        return []
+    return [json.loads(line) for line in p.read_text(encoding="utf-8").splitlines() if line]
+
+
 def _read_journal(path: Path, slots: int, where: str) -> list[dict]:
     lines = path.read_text(encoding="utf-8").splitlines(keepends=True) if path.exists() else []
     if len(lines) < slots:

@@ -25,7 +25,7 @@ from wpmec_msgs_py.contract import DeviceDecisionMsg, InputGuard, UavDecisionMsg
 from wpmec_msgs_py.tables import slot_to_stamp
 from wpmec_msgs_py.viz import scene_markers_cdr, uav_path_cdr
 
-from .checkpoint import CheckpointError, CheckpointWriter, load_checkpoint
+from .checkpoint import CheckpointError, CheckpointWriter, load_checkpoint, read_slot_journal
 from .config import ConfigError, WpmecConfig, param, to_dict
 from .messages import devices_from_msg, metrics_to_msg, state_to_msg, uav_from_msg
 from .metrics import summarize
@@ -69,7 +69,10 @@ class SimulatorNode(Node):
         self.T = self.cfg.world.slot_length
         self.core = SlotCoordinator(self.cfg, self.cfg.world.seed)
         self.guard = InputGuard(self.get_logger())
+        # Per-slot metrics for the summary at exit: in memory, or, with a checkpoint, only in
+        # its slot journal on disk (a long or unlimited run must not grow, ~1.4 KB a slot).
         self.slot_metrics: list[dict] = []
+        self.slots_done = 0
         self.done = rclpy.task.Future()
         self.checkpoint = self._resume() if self.params.checkpoint else None
         self.published: Counter[str] = Counter()  # messages per topic, for the summary
@@ -118,11 +121,11 @@ class SimulatorNode(Node):
             raise ConfigError(f"sim.checkpoint: {exc}") from None
         if cp is not None:
             self.core.resume(cp.state, cp.rngs, cp.deadline_misses)
-            self.slot_metrics = cp.slot_metrics
+            self.slots_done = len(cp.slot_metrics)
             self.get_logger().warning(
                 f"resumed from checkpoint {self.params.checkpoint}: slot {cp.state.slot}, "
                 f"{cp.deadline_misses} deadline misses so far")
-            if self.params.slots and len(self.slot_metrics) >= self.params.slots:
+            if self.params.slots and self.slots_done >= self.params.slots:
                 self.done.set_result(True)
         return CheckpointWriter(self.params.checkpoint, self.cfg)
 
@@ -208,7 +211,9 @@ class SimulatorNode(Node):
     def _finish_slot(self):
         self.slot_open = False
         out = self.core.finish()
-        self.slot_metrics.append(out.metrics)
+        self.slots_done += 1
+        if self.checkpoint is None:
+            self.slot_metrics.append(out.metrics)
         self.metrics_pub.publish(metrics_to_msg(out.metrics).to_msg())
         if self.params.visualization:
             self._publish_visualization(out)
@@ -220,7 +225,7 @@ class SimulatorNode(Node):
         if out.missed and self.core.deadline_misses <= 3:
             self.get_logger().warning(f"slot {out.record.slot}: decision deadline missed, "
                                       "fallback applied")
-        if self.params.slots and len(self.slot_metrics) >= self.params.slots:
+        if self.params.slots and self.slots_done >= self.params.slots:
             self.done.set_result(True)
             return
         if self._pacer is None:
@@ -263,9 +268,11 @@ class SimulatorNode(Node):
             return
         path = Path(self.params.summary_path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        doc = {"mode": "graph", "config": to_dict(self.cfg), "summary": summarize(self.slot_metrics),
+        per_slot = self.slot_metrics if self.checkpoint is None else \
+            read_slot_journal(self.params.checkpoint)
+        doc = {"mode": "graph", "config": to_dict(self.cfg), "summary": summarize(per_slot),
                "dropped_messages": self.guard.summary(), "published": dict(self.published),
-               "per_slot": self.slot_metrics}
+               "per_slot": per_slot}
         path.write_text(json.dumps(doc, indent=1))
 
 
