@@ -135,7 +135,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--show", action="store_true", help="print the resolved scenario as YAML")
     c.set_defaults(func=cmd_config)
 
-    from .distral.train import add_train_parser
+    from .distral.train_cli import add_train_parser
     add_train_parser(sub)
     from .introspect import add_introspection_parsers; add_introspection_parsers(sub)
     from .bag_cli import add_bag_parser

@@ -12,6 +12,9 @@ from dataclasses import dataclass
 
 from wpmec_sim.config import ConfigError, param
 
+#: the learned UAV sides that write model directories (``wpmec train --algorithm``)
+ALGORITHMS = ("mural", "team", "scr")
+
 # Every UAV sees at most MAX_UAVS - 1 others (padded): the observation does not depend on U.
 MAX_UAVS_LIMIT = 64
 

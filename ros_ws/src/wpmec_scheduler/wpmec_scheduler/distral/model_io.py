@@ -27,7 +27,7 @@ import torch
 from wpmec_sim.config import ConfigError, WpmecConfig, from_dict, validate
 
 from .agent import DistralAgent
-from .config import DistralConfig
+from .config import ALGORITHMS, DistralConfig
 
 FORMAT = "wpmec-model/1"
 ALGORITHM = "mural"
@@ -43,7 +43,6 @@ class ModelError(ConfigError):
     """
 
 
-ALGORITHMS = ("mural", "team", "scr")   # the learned UAV sides that write model directories
 
 
 def make_agent(algorithm: str, num_uavs: int, hp: DistralConfig):

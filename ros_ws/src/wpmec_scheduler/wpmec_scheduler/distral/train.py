@@ -38,23 +38,21 @@ import hashlib
 import json
 import platform
 import subprocess
-import sys
 import time
-import typing
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from wpmec_sim.config import WpmecConfig, describe, from_dict, to_dict, validate
+from wpmec_sim.config import WpmecConfig, to_dict, validate
 from wpmec_sim.env import WpmecEnv
 
 from ..alternation import DeviceSchedulerRole, decide_slot
 from ..device_side import make_device_scheduler
-from .agent import DistralAgent, DistralLearner, to_tensors
-from .config import DistralConfig
+from .agent import DistralLearner, to_tensors
+from .config import ALGORITHMS, DistralConfig
 from .evaluate import evaluate
-from .model_io import ALGORITHMS, make_agent, save_model
+from .model_io import make_agent, save_model
 from .observation import encode, observation_size
 from .policy import MuralPolicy
 from .replay import ReplayBuffer
@@ -446,69 +444,3 @@ def _tensorboard(out: Path, log):
             "no TensorBoard events, training_log.csv has everything")
         return None
     return SummaryWriter(str(out / "tensorboard"))
-
-
-# ----------------------------------------------------------------------------------------------
-# wpmec train
-# ----------------------------------------------------------------------------------------------
-
-def add_train_parser(subparsers) -> None:
-    """Register ``wpmec train`` (called from cli.build_parser)."""
-    from ..cli import add_scenario_options
-    p = subparsers.add_parser(
-        "train", help="train MURAL's UAV side (Distral) and write a model directory",
-        description="Train MURAL's Distral multi-task soft Q-learning on the headless batched "
-        "environment (Algorithm 1 with Algorithm 2's alternation in every slot) and write "
-        "DIR/weights.pt, card.json, training_log.csv and training_curve.png. The scenario seed "
-        "(--seed) seeds everything: same options, same weights.")
-    add_scenario_options(p)
-    p.add_argument("--out", metavar="DIR", help="model directory to write (default: "
-                   "runs/train-mural-u<U>-s<seed>)")
-    p.add_argument("--algorithm", choices=ALGORITHMS, default="mural",
-                   help="mural (Distral, default) or a learned baseline of model.md section 8 on "
-                   "the same loop and hyperparameters: team (independent DQN per UAV, reward "
-                   "minus own energy) or scr (one shared DQN, reward computed bits, device side "
-                   "scr)")
-    p.add_argument("--no-eval", action="store_true", help="skip the held-out evaluation")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    g = p.add_argument_group("hyperparameters (DistralConfig; defaults of model.md section 7)")
-    hints = typing.get_type_hints(DistralConfig)
-    for name, default, rng, doc in describe(DistralConfig):
-        kind = hints[name]
-        g.add_argument("--" + name.replace("_", "-"), dest=f"hp_{name}", default=None,
-                       type=kind if kind in (int, float) else str,
-                       metavar=name.upper() if kind is not str else None,
-                       choices=DistralConfig.__dataclass_fields__[name].metadata.get("choices"),
-                       help=f"{doc} (default: {default}; allowed: {rng})".replace("%", "%%"))
-    p.set_defaults(func=cmd_train)
-
-
-def hyperparameters_from_args(args) -> DistralConfig:
-    given = {f.name: getattr(args, f"hp_{f.name}") for f in dataclasses.fields(DistralConfig)
-             if getattr(args, f"hp_{f.name}", None) is not None}
-    hp = from_dict(DistralConfig, given)
-    validate(hp)
-    return hp
-
-
-def cmd_train(args) -> int:
-    from ..cli import scenario_from_args
-    cfg = scenario_from_args(args)
-    hp = hyperparameters_from_args(args)
-    alg = getattr(args, "algorithm", "mural")
-    out = Path(args.out or f"runs/train-{alg}-u{cfg.world.num_uavs}-s{cfg.world.seed}")
-    log = lambda msg: print(msg, file=sys.stderr)  # noqa: E731
-    log(f"wpmec train --algorithm {alg}: M={cfg.world.num_devices}, U={cfg.world.num_uavs}, "
-        f"APs={cfg.world.num_aps}, seed {cfg.world.seed}, {hp.episodes} episodes x {hp.slots} "
-        f"slots, {hp.num_envs} envs in lockstep -> {out}")
-    card = train(cfg, hp, out, progress=not args.quiet, evaluate_after=not args.no_eval, log=log,
-                 algorithm=alg)
-    t = card["training"]
-    print(f"trained in {t['wall_time_s']:.1f} s: {t['grad_steps']} gradient steps "
-          f"({t['grad_steps_per_s']:.0f}/s), {t['env_slots_per_s']:.0f} env-slots/s, "
-          f"episodes to convergence {t['episodes_to_convergence']} "
-          f"({t['seconds_to_convergence'] or 0:.0f} s), plateau return {t['plateau_return']:.2f}")
-    if "evaluation" in card:
-        print(card["evaluation"]["markdown"])
-    print(f"written {out}/weights.pt, card.json, training_log.csv, training_curve.png")
-    return 0
