@@ -68,15 +68,19 @@ def _reliable(depth: int) -> QoSProfile:
 
     Why the lifespan: a volatile writer frees a sample once every reader acknowledged it; a
     transient_local one keeps ``depth`` samples whatever happens, and at M = 10000 devices a
-    state is 460 KB and a marker array 400 KB. Measured (simulator RSS, greedy, 300 slots,
-    M = 10000, 2-core machine): volatile 92 MB; transient_local keep_last(1000) 349 MB and
-    growing to ~900 MB at 1000 slots (device scheduler 75 -> 222 MB). A lifespan bounds the
-    history in *time*, which is the unit of what it must cover (a recorder's restart, 1 to 3 s,
-    plus its unflushed chunk, ``flush_period`` 1 s): memory is HISTORY_S x the topic's byte rate
-    whatever M, U and the rate are, and ``depth`` still bounds it in messages (and keeps the
-    reliable burst tolerance above). The lifespan also applies in the readers' queues: a sample
-    not taken within HISTORY_S of being sent is dropped, which only a reader stalled for that
-    long would see.
+    state is 460 KB and a marker array 400 KB. Measured (peak RSS, greedy, 300 unpaced slots,
+    2-core shared machine): at M = 10000 volatile gives simulator 88-91 MB, device scheduler
+    75 MB; transient_local keep_last(1000) 349 / 222 MB after 300 slots and growing with the run
+    (~900 MB at 1000 slots). A lifespan bounds the history in *time*, the unit of what it must
+    cover (a recorder's restart, 1 to 3 s measured, plus its unflushed chunk, ``flush_period``
+    1 s): memory is about HISTORY_S x the publisher's byte rate, whatever the run's length, M, U
+    and rate. With HISTORY_S = 10: M = 10000 at 15-17 slots/s, simulator 285-310 MB, device
+    scheduler 187-201 MB (at 3-7 slots/s: 141-191 / 104-131 MB); M = 40, simulator 82 -> 95 MB,
+    the others unchanged. ``depth`` still caps it in messages (and keeps the burst tolerance
+    above); a per-topic depth would not help at M = 10000, where the rate is low and each
+    message large. Lower HISTORY_S to save memory, at the price of a shorter restart window.
+    The lifespan also applies in the readers' queues: a sample not taken within HISTORY_S of
+    being sent is dropped, which only a reader stalled for that long would see.
     """
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.RELIABLE,
@@ -355,8 +359,8 @@ def topics_markdown() -> str:
         '',
         '## QoS',
         '',
-        f'Every topic is reliable, transient_local, keep_last({QOS_DEPTH}), lifespan {HISTORY_S} s: '
-        f'a reliable reader loses a sample '
+        f'Every topic is reliable, transient_local, keep_last({QOS_DEPTH}), '
+        f'lifespan {HISTORY_S} s: a reliable reader loses a sample '
         f'only when it falls more than `depth` samples behind, so a burst of up to {QOS_DEPTH} '
         'messages arrives whole however slow the reader. Transient_local: each publisher keeps '
         f'the messages of its last {HISTORY_S} s (the lifespan; at most `depth`) and sends them to '

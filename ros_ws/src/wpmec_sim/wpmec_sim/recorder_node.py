@@ -29,8 +29,12 @@ recorder ran) comes back from the publishers: they are transient_local with a hi
 ``HISTORY_S`` seconds (``wpmec_msgs_py.topics``), and this recorder subscribes transient_local,
 so at matching they send it their history again. Of that history, what the earlier files already
 hold (same topic, same CDR bytes, among their last ``depth`` messages) is dropped, once per copy,
-during the first ``dedupe_s`` after a topic's first message. A bag that was closed cleanly is
-refused (record into a new directory); one that cannot be continued is refused with the reason.
+during the first ``dedupe_s`` after a topic's first message. Limits: what was sent more than
+``HISTORY_S`` before the restarted recorder matched is gone from the history (a restart must
+come within about HISTORY_S - flush_period of the kill); a resent message's log time is when the
+restarted recorder received it (its publish time is still the send time). A bag that was
+closed cleanly is refused (record into a new directory); one that cannot be continued is refused
+with the reason.
 Without a restart, ``wpmec bag recover <bag_dir>`` gets back every completed chunk.
 
     ros2 run wpmec_sim recorder --ros-args -p bag_dir:=runs/x/bag -p num_uavs:=4
