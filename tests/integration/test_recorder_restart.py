@@ -15,8 +15,6 @@ import time
 
 import numpy as np
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.serialization import deserialize_message
 from mcap_ros2.reader import read_ros2_messages
 from rosbags.rosbag2 import Reader as RosbagsReader
@@ -29,48 +27,12 @@ from wpmec_msgs_py.tables import stamp_to_slot
 from wpmec_sim.bag import open_bag
 from wpmec_sim.config import make_config
 
+from graph_helpers import SlotWatcher
+from test_recording import published_by_nodes
+
 pytestmark = pytest.mark.ros
 
 SLOTS = 300
-
-
-class MetricsWatcher:
-    """The last slot index /wpmec/metrics carried, seen from the test process."""
-
-    def __init__(self, domain):
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=domain)
-        self.node = rclpy.create_node("restart_watcher", context=self.ctx)
-        self.slot = -1
-        t = T.topic(T.METRICS)
-
-        def on_metrics(msg):
-            self.slot = max(self.slot, MetricsMsg.from_msg(msg).slot)
-        self.node.create_subscription(t.msg_class, t.name, on_metrics, t.subscriber_qos)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
-
-    def until(self, pred, timeout):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end and not pred():
-            self.executor.spin_once(timeout_sec=0.05)
-        return pred()
-
-    def close(self):
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.ctx)
-
-
-def published_by_nodes(graph, summary) -> dict[str, int]:
-    """What each node says it published: the simulator's summary, the decision nodes' exit line."""
-    counts = dict(summary["published"])
-    for name in ("device_scheduler", "policy"):
-        found = re.findall(r"published (\d+) messages on (\S+)", graph.logs[name].read_text())
-        assert found, graph.log_tail(name)
-        n, topic = found[-1]
-        counts[topic] = int(n)
-    return counts
 
 
 def diagnose(bag_dir, counts, published) -> dict:
@@ -83,8 +45,8 @@ def diagnose(bag_dir, counts, published) -> dict:
         copies: dict[bytes, list[str]] = {}
         per_file = {}
         for f in sorted(bag_dir.glob("*.mcap")):
-            n = 0
-            for m in open_bag(f).messages([name]) if name in {t.name for t in open_bag(f).topics} else ():
+            b, n = open_bag(f), 0
+            for m in b.messages([name]) if name in {t.name for t in b.topics} else ():
                 copies.setdefault(m.data, []).append(f"{f.name}@{m.log_time_ns}")
                 n += 1
             per_file[f.name] = n
@@ -99,19 +61,19 @@ def test_recorder_killed_and_restarted_bag_has_every_slot(start_graph, tmp_path,
     cfg = make_config(overrides=["world.num_devices=15", "world.num_uavs=2"])
     Tslot = cfg.world.slot_length
     bag_dir = tmp_path / "bag"
-    watcher = MetricsWatcher(ros_domain)
+    watcher = SlotWatcher(ros_domain)
     try:
         g = start_graph(cfg, algorithm="greedy", slots=SLOTS, rate=20.0, decision_timeout=0.04,
                         visualization=True, record=True, bag_dir=str(bag_dir))
-        assert watcher.until(lambda: watcher.slot >= 40, 60), (watcher.slot,
+        assert watcher.until(lambda: watcher.slots > 40, 60), (watcher.slots,
                                                                g.log_tail("simulator"))
         killed_at = time.time_ns()
         g.kill("recorder")                                  # SIGKILL: no goodbye
-        kill_slot = watcher.slot
-        assert watcher.until(lambda: watcher.slot >= kill_slot + 20, 10)   # 1 s without it
+        kill_slot = watcher.slots - 1
+        assert watcher.until(lambda: watcher.slots > kill_slot + 20, 10)   # 1 s without it
         restarted_at = time.time_ns()
         g.restart("recorder")
-        restart_slot = watcher.slot
+        restart_slot = watcher.slots - 1
     finally:
         watcher.close()
     assert 30 <= kill_slot <= 60, kill_slot
@@ -147,7 +109,8 @@ def test_recorder_killed_and_restarted_bag_has_every_slot(start_graph, tmp_path,
     per_slot = summary["per_slot"]
     missed = np.array([metric_rows[s]["missed"] for s in range(SLOTS)])
     assert list(missed) == [p["missed"] for p in per_slot]
-    assert missed.sum() == per_slot[-1]["deadline_misses"] == metric_rows[SLOTS - 1]["deadline_misses"]
+    assert missed.sum() == per_slot[-1]["deadline_misses"] \
+        == metric_rows[SLOTS - 1]["deadline_misses"]
     # Other readers agree: rosbags (the directory) and mcap_ros2 (file by file).
     total = sum(published.values())
     with RosbagsReader(bag_dir) as r:
@@ -164,7 +127,8 @@ def test_recorder_killed_and_restarted_bag_has_every_slot(start_graph, tmp_path,
         print(f"\n[recorder restart] killed at slot {kill_slot}, restarted at slot "
               f"{restart_slot}; slots lost from the bag: {len(lost_state)} state, "
               f"{len(lost_metrics)} metrics; kill -> first new message written "
-              f"{(first_new - killed_at) / 1e9:.2f} s (restart -> first {(first_new - restarted_at) / 1e9:.2f} s); "
+              f"{(first_new - killed_at) / 1e9:.2f} s (restart -> first "
+              f"{(first_new - restarted_at) / 1e9:.2f} s); "
               f"bag_0 kept {in_first} messages, {dropped} resent ones dropped as duplicates; "
               f"test {time.monotonic() - t_test:.1f} s")
     assert dropped > 0      # the history overlapped bag_0: the dedupe was exercised
@@ -173,6 +137,7 @@ def test_recorder_killed_and_restarted_bag_has_every_slot(start_graph, tmp_path,
     proc = subprocess.run([sys.executable, "-m", "wpmec_sim.recorder_node", "--ros-args", "-p",
                            f"bag_dir:={bag_dir}"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2, proc.stderr
-    assert "bag_dir: bag directory already exists" in proc.stderr and "closed cleanly" in proc.stderr
+    assert "bag_dir: bag directory already exists" in proc.stderr
+    assert "closed cleanly" in proc.stderr
     assert "Traceback" not in proc.stderr + proc.stdout
     assert [p.name for p in open_bag(bag_dir).files] == ["bag_0.mcap", "bag_1.mcap"]
