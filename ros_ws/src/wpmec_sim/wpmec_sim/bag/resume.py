@@ -67,9 +67,10 @@ class ResumedBag:
                  f'{len(self.prior_files)} earlier file(s) with '
                  f'{sum(p.message_count for p in self.prior_files)} messages']
         for name, rep in self.recovered:
+            damaged = f', {rep.chunks_damaged} damaged chunks skipped' if rep.chunks_damaged else ''
             parts.append(f'recovered {name}: {rep.message_count} messages, '
-                         f'{rep.chunks_recovered} chunks, {rep.bytes_discarded} bytes of an '
-                         f'unfinished tail discarded')
+                         f'{rep.chunks_recovered} chunks{damaged}, {rep.bytes_discarded} bytes '
+                         f'discarded')
         for name in self.removed:
             parts.append(f'removed {name}')
         parts.append(f'{sum(sum(c.values()) for c in self.seen.values())} recent messages '
