@@ -260,7 +260,8 @@ def cmd_info(args) -> int:
         print(open_bag(args.bag).custom_data.get('scenario', ''), end='')
         return 0
     lines = [
-        f"bag          {d['path']}  ({len(d['files'])} file, {d['bytes'] / 1024:.1f} KiB)",
+        f"bag          {d['path']}  ({len(d['files'])} file{'s' * (len(d['files']) != 1)}, "
+        f"{d['bytes'] / 1024:.1f} KiB)",
         f"duration     {d['duration_s']:.3f} s  ({_fmt_ns(d['start_ns'])} .. {_fmt_ns(d['end_ns'])})",
         f"messages     {d['message_count']}",
     ]

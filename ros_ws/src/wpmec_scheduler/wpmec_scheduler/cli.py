@@ -120,6 +120,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="graph: wall-time deadline of a slot's decisions; with --rate R it is "
                    "also kept under 0.9 T/R (default: %(default)s)")
     r.add_argument("--no-viz", action="store_true", help="graph: no markers/paths")
+    r.add_argument("--no-restart", action="store_true",
+                   help="graph: end the run when a node dies (default: restart it; the "
+                   "simulator resumes from its checkpoint)")
     f = r.add_argument_group("faults (graph: a fault_injector node between the decision nodes "
                              "and the rest of the graph)")
     f.add_argument("--drop", type=float, default=0.0, metavar="P",

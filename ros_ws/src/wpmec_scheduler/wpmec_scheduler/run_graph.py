@@ -13,8 +13,29 @@ from wpmec_sim.metrics import format_summary
 from .graph import Graph, RunOptions, free_domain_id
 
 
-def _follow_metrics(domain_id: int, total: int, graph: Graph, bar) -> None:
-    """Show progress from /wpmec/metrics until the simulator exits (its slots are done)."""
+#: restarts of one node within a run before ``wpmec run`` gives up on it
+MAX_RESTARTS = 5
+
+
+def _supervise(graph: Graph, restarts: dict[str, int], bar) -> bool:
+    """Restart every node that died (a crash, a kill -9), as a container's restart policy
+    would: the decision nodes rejoin, the simulator resumes from its checkpoint, the recorder
+    continues its bag. False when one must not be restarted: it refused its parameters (exit
+    code 2, it would refuse them again) or it died MAX_RESTARTS times."""
+    for name, code in graph.failed().items():
+        if code == 2 or restarts.get(name, 0) >= MAX_RESTARTS:
+            return False
+        restarts[name] = restarts.get(name, 0) + 1
+        bar.write(f"wpmec run: {name} exited with code {code}; restarting it "
+                  f"({restarts[name]}/{MAX_RESTARTS})")
+        graph.restart(name)
+    return True
+
+
+def _follow_metrics(domain_id: int, total: int, graph: Graph, bar,
+                    restarts: dict[str, int] | None) -> None:
+    """Show progress from /wpmec/metrics until the simulator exits (its slots are done).
+    With ``restarts`` (a dict to fill), a node that dies is restarted (``_supervise``)."""
     import os
     os.environ["ROS_DOMAIN_ID"] = str(domain_id)
     import rclpy
@@ -37,14 +58,15 @@ def _follow_metrics(domain_id: int, total: int, graph: Graph, bar) -> None:
         seen["eff"] += m["efficiency"]
         bar.set_postfix_str(f"eff {seen['eff'] / seen['n'] / 1e6:.2f} Mbit/J, "
                             f"misses {int(m['deadline_misses'])}")
-        bar.update(1)
+        if m.slot + 1 > bar.n:   # by slot index: a resumed slot is not counted twice
+            bar.update(m.slot + 1 - bar.n)
 
     t = T.topic(T.METRICS)
     node.create_subscription(t.msg_class, t.name, on_metrics, t.qos)
     try:
-        while graph.procs["simulator"].poll() is None:
+        while graph.procs["simulator"].poll() != 0:
             executor.spin_once(timeout_sec=0.1)
-            if graph.failed():
+            if graph.failed() and (restarts is None or not _supervise(graph, restarts, bar)):
                 break
     finally:
         executor.shutdown()
@@ -107,7 +129,8 @@ def run_graph(args, cfg, run_dir: Path) -> int:
     t0 = time.perf_counter()
     with Graph(cfg, opt, run_dir, domain) as graph:
         graph.start()
-        _follow_metrics(domain, args.slots, graph, bar)
+        restarts = None if getattr(args, "no_restart", False) else {}
+        _follow_metrics(domain, args.slots, graph, bar, restarts)
         graph.wait("simulator", timeout=30)
         bar.close()
         failed = graph.failed()
@@ -123,7 +146,7 @@ def run_graph(args, cfg, run_dir: Path) -> int:
         return 1
     doc = json.loads((run_dir / "summary.json").read_text())
     doc.update({"algorithm": args.algorithm, "slots": args.slots, "wall_time_s": wall,
-                "ros_domain_id": domain, "rate": args.rate})
+                "ros_domain_id": domain, "rate": args.rate, "restarts": restarts or {}})
     (run_dir / "summary.json").write_text(json.dumps(doc, indent=1))
     print(format_summary(doc["summary"], f"wpmec run: {args.algorithm}, M={cfg.world.num_devices}"
                          f", U={cfg.world.num_uavs}, APs={cfg.world.num_aps}, seed "
