@@ -494,12 +494,24 @@ class InputGuard:
     ``guard.accept(topic, fn, *args)`` returns ``fn(*args)``, or None when it raises
     ContractError. Other exceptions are bugs, not bad input, and propagate. ``guard.count(topic,
     reason)`` records a drop the node decides itself (a stale slot, a wrong round).
+
+    A reason key can name a field of the message (``field:reason``), and the sender chooses the
+    field names: so that a sender cannot grow the counters or the log without bound, a topic
+    keeps at most ``MAX_REASONS`` distinct keys; drops under any further key are counted under
+    ``OVERFLOW`` (logged once, like any key); a key is cut at ``MAX_KEY`` characters and a
+    logged detail at ``MAX_DETAIL``.
     """
+
+    MAX_REASONS = 64
+    MAX_KEY = 100
+    MAX_DETAIL = 300
+    OVERFLOW = '*:other_reasons'
 
     def __init__(self, logger: Any = None):
         self._logger = logger if logger is not None else logging.getLogger('wpmec_msgs_py')
         self.dropped: Counter[str] = Counter()
         self.reasons: Counter[tuple[str, str]] = Counter()
+        self._keys: Counter[str] = Counter()   # distinct keys per topic
 
     def accept(self, topic: str, fn: Callable[..., R], *args: Any, **kwargs: Any) -> R | None:
         try:
@@ -514,9 +526,19 @@ class InputGuard:
         self._drop(topic, reason, 'a message', f'{reason}: {detail}' if detail else reason)
 
     def _drop(self, topic: str, key: str, what: str, detail: str) -> None:
+        if len(key) > self.MAX_KEY:
+            key = key[:self.MAX_KEY - 3] + '...'
+        if (topic, key) not in self.reasons:
+            if self._keys[topic] >= self.MAX_REASONS:
+                key, detail = self.OVERFLOW, (f'more than {self.MAX_REASONS} different reasons '
+                                              f'on this topic; the latest: {detail}')
+            else:
+                self._keys[topic] += 1
         self.dropped[topic] += 1
         self.reasons[(topic, key)] += 1
         if self.reasons[(topic, key)] == 1:
+            if len(detail) > self.MAX_DETAIL:
+                detail = detail[:self.MAX_DETAIL] + '...'
             self._logger.warning(f'dropped {what} on {topic}: {detail} '
                                  f'(further drops for {key} on this topic are counted, not logged)')
 
