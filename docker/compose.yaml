@@ -4,10 +4,17 @@
 #   docker compose -f docker/compose.yaml up --build        # from the repository root
 #   WPMEC_ALGORITHM=random WPMEC_RUN=try2 docker compose -f docker/compose.yaml up
 #
-# Results go to ../runs/<WPMEC_RUN>/ on the host: summary.json (simulator) and the bag
-# rosbag2_<date>-<time>/ (recorder, as `ros2 bag record` names it). The simulator exits after its
-# slots (sim.slots in config/simulator.yaml, default 300); then `docker compose down` (SIGINT: the
-# recorder closes its bag).
+# Results go to ../runs/<WPMEC_RUN>/ on the host: summary.json and checkpoint.npz (simulator) and
+# the bag bag/ (recorder). The simulator exits after its slots (sim.slots in
+# config/simulator.yaml, default 300); then `docker compose down` (SIGINT: the recorder closes
+# its bag).
+#
+# Restarts: a container that dies (a crash, `docker kill`) is restarted (on-failure, 5 times),
+# as `wpmec run` restarts a node: a decision node rejoins, the simulator resumes from its
+# checkpoint on the volume (the same world, from the last completed slot), the recorder
+# continues its bag. So a WPMEC_RUN is one run: `up` again with the same name resumes it (or, if
+# it finished, ends at once, and the recorder refuses the finished bag); a new run needs a new
+# WPMEC_RUN.
 #
 # The split: every service is one host, as on separate machines: its own container, so its own
 # network namespace, IP address and /dev/shm (no network_mode, ipc or pid sharing), all on the
@@ -34,7 +41,7 @@ x-node: &node
   init: true
   stop_signal: SIGINT
   stop_grace_period: 20s
-  restart: "no"
+  restart: on-failure:5
   networks: [wpmec]
   environment: &ros-environment
     ROS_DOMAIN_ID: ${ROS_DOMAIN_ID:-42}
@@ -67,6 +74,8 @@ services:
       - sim.expect_recorders:=1
       - -p
       - sim.summary_path:=/data/runs/${WPMEC_RUN:-compose}/summary.json
+      - -p
+      - sim.checkpoint:=/data/runs/${WPMEC_RUN:-compose}/checkpoint.npz
 
   device_scheduler:
     <<: *node
@@ -103,7 +112,7 @@ services:
     <<: *node
     volumes:
       - ../runs:/data/runs
-    # bag_dir '' (config/recorder.yaml): rosbag2_<date>-<time>/ in the working directory
+    # one bag per run, so that a restarted recorder continues it
     working_dir: /data/runs/${WPMEC_RUN:-compose}
     command:
       - ros2
@@ -113,6 +122,8 @@ services:
       - --ros-args
       - --params-file
       - /ws/install/wpmec_sim/share/wpmec_sim/config/recorder.yaml
+      - -p
+      - bag_dir:=/data/runs/${WPMEC_RUN:-compose}/bag
       - -p
       - algorithm:=${WPMEC_ALGORITHM:-greedy}
       - -p

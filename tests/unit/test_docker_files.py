@@ -129,11 +129,21 @@ def test_volumes(compose):
     assert overrides["policy.model_dir"].startswith("/models/")
     runs = "../runs:/data/runs"
     assert runs in s["recorder"]["volumes"] and runs in s["simulator"]["volumes"]
-    assert s["recorder"]["working_dir"].startswith("/data/runs/")  # the bag lands on the host
-    recorder_yaml = yaml.safe_load((ROOT / "ros_ws/src/wpmec_sim/config/recorder.yaml").read_text())
-    assert recorder_yaml["recorder"]["ros__parameters"]["bag_dir"] == ""  # -> working_dir
-    _, _, _, overrides = ros_args(s["simulator"]["command"])
-    assert overrides["sim.summary_path"].startswith("/data/runs/")
+    # the bag, the summary and the checkpoint land on the host, in the run's directory, where a
+    # restarted container finds them again
+    _, _, _, rec = ros_args(s["recorder"]["command"])
+    _, _, _, sim = ros_args(s["simulator"]["command"])
+    run_dir = "/data/runs/${WPMEC_RUN:-compose}"
+    assert rec["bag_dir"] == f"{run_dir}/bag"
+    assert sim["sim.summary_path"] == f"{run_dir}/summary.json"
+    assert sim["sim.checkpoint"] == f"{run_dir}/checkpoint.npz"
+
+
+def test_restarts(compose):
+    """A dead container comes back (bounded), as wpmec run restarts a dead node."""
+    for name, svc in compose["services"].items():
+        assert svc["restart"].startswith("on-failure:"), name
+        assert 1 <= int(svc["restart"].split(":")[1]) <= 10
 
 
 def test_dockerfile_base_copies_and_build():
