@@ -120,11 +120,31 @@ def test_not_mcap_truncated_damaged(tmp_path, good_bag):
         open_bag(text_file)
 
 
+def test_metadata_with_a_python_tag_runs_nothing(tmp_path, good_bag):
+    """A metadata.yaml that would run code if loaded unsafely: refused, the code not run."""
+    b = copy(good_bag, tmp_path)
+    marker = tmp_path / 'pwned'
+    text = (b / 'metadata.yaml').read_text()
+    for evil in (f'!!python/object/apply:os.system ["touch {marker}"]',
+                 f'!!python/object/apply:pathlib.Path.touch [!!python/object/apply:pathlib.Path '
+                 f'["{marker}"]]'):
+        (b / 'metadata.yaml').write_text(text.replace('version: 9', f'version: {evil}', 1))
+        with pytest.raises(BagError, match='metadata.yaml.*not valid YAML'):
+            open_bag(b)
+        assert not marker.exists()
+
+
+def _contents(bag):
+    return [(m.topic, bytes(m.data), m.log_time_ns) for m in open_bag(bag).messages()]
+
+
 def test_fuzz_only_bag_errors(tmp_path, good_bag):
-    """Flip bytes anywhere / cut anywhere: either it reads, or BagError; nothing else."""
+    """Flip bytes anywhere / cut anywhere: either it reads, exactly what was written, or
+    BagError; nothing else (no silently damaged message)."""
     b = copy(good_bag, tmp_path)
     mcap = b / 'b_0.mcap'
     data = mcap.read_bytes()
+    good = _contents(b)
     rng = random.Random(7)
     outcomes = {'ok': 0, 'error': 0}
     positions = [rng.randrange(len(data)) for _ in range(250)]
@@ -133,9 +153,9 @@ def test_fuzz_only_bag_errors(tmp_path, good_bag):
         bad[pos] ^= 1 << rng.randrange(8)
         mcap.write_bytes(bytes(bad))
         try:
-            n = sum(1 for _ in open_bag(b).messages())
+            got = _contents(b)
             outcomes['ok'] += 1
-            assert n == 60
+            assert got == good, pos
         except BagError as exc:
             assert str(exc)
             outcomes['error'] += 1

@@ -60,6 +60,50 @@ def test_bad_yaml_is_refused_with_the_file_name(tmp_path, text, words):
         assert w in str(err.value)
 
 
+@pytest.mark.parametrize("text, words", [
+    ("world: {num_devices: null}\n", ["world.num_devices", "None"]),
+    ("world: {num_devices: [1]}\n", ["world.num_devices", "[1]"]),
+    ("world: {num_devices: {a: 1}}\n", ["world.num_devices"]),
+    ("world: {num_devices: 1e400}\n", ["world.num_devices", "integer"]),
+    ("world: {seed: 100000000000000000000000000}\n", ["world.seed", "out of range"]),
+    ("world: {slot_length: .inf}\n", ["world.slot_length", "finite"]),
+    ("uav: {battery_capacity: 2021-01-01}\n", ["uav.battery_capacity", "number"]),
+    ("world: {laser_position: [1, 2]}\n", ["world.laser_position", "3 numbers"]),
+    ("world: {laser_position: abc}\n", ["world.laser_position", "number"]),
+    ("scheduling: {tau_rule: 3}\n", ["scheduling.tau_rule", "exact"]),
+    ("world:\n", ["world", "mapping"]),
+    ("&a [*a]\n", ["mapping"]),
+    ("\x00", ["not valid YAML"]),
+])
+def test_wrong_types_in_yaml_are_refused_by_name(tmp_path, text, words):
+    p = tmp_path / "types.yaml"
+    p.write_text(text)
+    with pytest.raises(ConfigError) as err:
+        load_config(p)
+    assert "types.yaml" in str(err.value)
+    for w in words:
+        assert w in str(err.value), (w, str(err.value))
+
+
+@pytest.mark.parametrize("tag", [
+    "!!python/object/apply:os.system ['touch {m}']",
+    "!!python/object/apply:pathlib.Path.touch [!!python/object/apply:pathlib.Path ['{m}']]",
+    "!!python/object/new:subprocess.Popen [['touch', '{m}']]",
+])
+def test_yaml_that_would_run_code_is_refused_and_runs_nothing(tmp_path, tag):
+    """A configuration carrying a Python tag: refused as not valid YAML (the loader is
+    yaml.safe_load), and the code did not run."""
+    marker = tmp_path / "pwned"
+    for text in (tag.format(m=marker) + "\n", "world: " + tag.format(m=marker) + "\n",
+                 "world: {num_devices: " + tag.format(m=marker) + "}\n"):
+        p = tmp_path / "evil.yaml"
+        p.write_text(text)
+        with pytest.raises(ConfigError) as err:
+            load_config(p)
+        assert "evil.yaml" in str(err.value) and "not valid YAML" in str(err.value)
+        assert not marker.exists()
+
+
 def test_missing_file_is_a_clear_error(tmp_path):
     with pytest.raises(ConfigError, match="cannot read"):
         load_config(tmp_path / "nope.yaml")

@@ -1,5 +1,6 @@
 """Model directories (distral/model_io.py): save/load, and every refusal in one clear line."""
 import json
+import os
 import pickle
 import shutil
 from pathlib import Path
@@ -111,6 +112,41 @@ def test_refuses_a_pickle_that_carries_code_without_running_it(model_dir, tmp_pa
     msg = one_line(exc)
     assert "refused" in msg and "may carry code" in msg
     assert not marker.exists()
+
+
+class _ExecPayload:
+    """Unpickling this would run Python source (builtins.exec): it sets a flag in os.environ."""
+
+    def __reduce__(self):
+        return (exec, ("import os; os.environ['WPMEC_PWNED'] = '1'",))
+
+
+@pytest.mark.filterwarnings("ignore:Detected pickle protocol")
+@pytest.mark.parametrize("how", ["exec in a raw pickle", "exec beside real tensors",
+                                 "touch beside real tensors", "through make_algorithm"])
+def test_code_hidden_in_weights_never_runs(model_dir, tmp_path, monkeypatch, how):
+    """Other payloads and places: an exec payload, code among the real tensors of the model
+    (one extra entry in a real state_dict), and the path the policy node takes (make_algorithm;
+    the node turns the ModelError into exit code 2 with this message)."""
+    monkeypatch.delenv("WPMEC_PWNED", raising=False)
+    marker = tmp_path / "pwned"
+    w = model_dir / "weights.pt"
+    real = dict(torch.load(w, weights_only=True))
+    if how == "exec in a raw pickle":
+        w.write_bytes(pickle.dumps({"q.net.0.weight": _ExecPayload()}))
+    elif how == "exec beside real tensors":
+        torch.save({**real, "zz": _ExecPayload()}, w)
+    else:
+        torch.save({**real, "q.net.0.bias": _Payload(marker)}, w)
+    with pytest.raises(ModelError) as exc:
+        if how == "through make_algorithm":
+            make_algorithm("mural", make_config({"world": {"num_devices": 6, "num_uavs": 2}}),
+                           model_dir)
+        else:
+            load_model(model_dir)
+    msg = one_line(exc)
+    assert "refused" in msg and "may carry code" in msg and str(w) in msg
+    assert not marker.exists() and "WPMEC_PWNED" not in os.environ
 
 
 def test_refuses_weights_that_are_not_a_state_dict(model_dir):
