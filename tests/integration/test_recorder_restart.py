@@ -1,5 +1,6 @@
 """The recorder is SIGKILLed in the middle of a recorded run and restarted on the same bag_dir:
-the bag still has every slot, exactly once, and every message the nodes published.
+the bag still has every slot, exactly once, and every message the nodes published on the topics
+with a history (the volatile visualization misses the restart window only).
 
 The restarted recorder continues the bag as a rosbag2 split (bag_0.mcap rebuilt from its
 completed chunks, bag_1.mcap new); what the killed one lost (its chunk in progress and what was
@@ -15,6 +16,7 @@ import time
 
 import numpy as np
 import pytest
+from rclpy.qos import DurabilityPolicy
 from rclpy.serialization import deserialize_message
 from mcap_ros2.reader import read_ros2_messages
 from rosbags.rosbag2 import Reader as RosbagsReader
@@ -91,7 +93,15 @@ def test_recorder_killed_and_restarted_bag_has_every_slot(start_graph, tmp_path,
     bag = open_bag(bag_dir)
     assert [p.name for p in bag.files] == ["bag_0.mcap", "bag_1.mcap"]
     counts = {t.name: t.count for t in bag.topics}
-    assert counts == published, (diagnose(bag_dir, counts, published), log[-3000:])
+    # Topics with a history (transient_local): every message. The visualization (volatile, drawn
+    # from the state) misses what was published while no recorder ran, and nothing more.
+    kept = {n for n in published if T.topic(n).qos.durability == DurabilityPolicy.TRANSIENT_LOCAL}
+    assert {n: counts.get(n) for n in kept} == {n: published[n] for n in kept}, \
+        (diagnose(bag_dir, counts, published), log[-3000:])
+    down = restart_slot - kill_slot
+    for name in set(published) - kept:
+        assert published[name] - 3 * down <= counts[name] < published[name], \
+            (name, counts[name], published[name], down)
     state_slots, metric_rows = [], {}
     for m in bag.messages([T.STATE, T.METRICS]):
         if m.topic == T.STATE:
@@ -112,10 +122,10 @@ def test_recorder_killed_and_restarted_bag_has_every_slot(start_graph, tmp_path,
     assert missed.sum() == per_slot[-1]["deadline_misses"] \
         == metric_rows[SLOTS - 1]["deadline_misses"]
     # Other readers agree: rosbags (the directory) and mcap_ros2 (file by file).
-    total = sum(published.values())
+    total = sum(counts.values())
     with RosbagsReader(bag_dir) as r:
         assert r.message_count == total
-        assert {c.topic: c.msgcount for c in r.connections} == published
+        assert {c.topic: c.msgcount for c in r.connections} == counts
     decoded = sum(len(list(read_ros2_messages(str(f)))) for f in bag.files)
     assert decoded == total
 

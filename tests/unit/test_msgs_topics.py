@@ -58,9 +58,12 @@ def test_qos_profiles():
     for name, t in tp.TOPICS.items():
         q = t.qos
         assert q.reliability == ReliabilityPolicy.RELIABLE
-        # transient_local with a lifespan: a restarted recorder gets the last HISTORY_S seconds
-        assert q.durability == DurabilityPolicy.TRANSIENT_LOCAL
-        assert q.lifespan.nanoseconds == tp.HISTORY_S * 10**9
+        if name in (tp.MARKERS, tp.UAV_PATH):   # drawn from the state: no history
+            assert q.durability == DurabilityPolicy.VOLATILE
+        else:
+            # transient_local with a lifespan: a restarted recorder gets the last HISTORY_S s
+            assert q.durability == DurabilityPolicy.TRANSIENT_LOCAL
+            assert q.lifespan.nanoseconds == tp.HISTORY_S * 10**9
         assert q.history == HistoryPolicy.KEEP_LAST
         assert q.liveliness == LivelinessPolicy.AUTOMATIC
         assert q.depth == tp.QOS_DEPTH

@@ -89,6 +89,21 @@ def _reliable(depth: int) -> QoSProfile:
                       liveliness=LivelinessPolicy.AUTOMATIC)
 
 
+def _live(depth: int) -> QoSProfile:
+    """The visualization topics' profile: reliable, keep_last(depth), volatile, no history.
+
+    Why not transient_local like the data: the scene and the paths are drawn from the state (a
+    bag has every slot's state, so nothing of a slot is lost with them), a viewer that joins
+    wants the current picture, and they are the heaviest topics: the last 500 poses of every
+    UAV each slot (32 KB a UAV) and one marker per device (400 KB at M = 10000). Their history
+    held most of the simulator's memory: soak at (40, 4), 20-40 slots/s, RSS 82 -> 130-155 MB
+    with it; a restarted recorder misses the slots of its restart on these two topics only."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE,
+                      liveliness=LivelinessPolicy.AUTOMATIC)
+
+
 @lru_cache(maxsize=None)
 def message_class(type_name: str) -> type:
     """The Python class of 'pkg/msg/Type', imported on first use."""
@@ -173,11 +188,11 @@ TOPICS: dict[str, Topic] = {t.name: t for t in (
           'Simulation time slot * T, for nodes with use_sim_time (rclpy subscribes best effort, '
           'which matches a reliable publisher).',
           layout='clock = slot * T'),
-    Topic(MARKERS, 'visualization_msgs/msg/MarkerArray', _reliable(QOS_DEPTH), SIMULATOR,
+    Topic(MARKERS, 'visualization_msgs/msg/MarkerArray', _live(QOS_DEPTH), SIMULATOR,
           (RECORDER, RVIZ),
           'Scene for RViz: devices coloured by energy, UAVs by beta with labels, APs, laser.',
           layout='namespaces devices, uavs, uav_labels, aps, laser; frame map'),
-    Topic(UAV_PATH, 'nav_msgs/msg/Path', _reliable(QOS_DEPTH), SIMULATOR,
+    Topic(UAV_PATH, 'nav_msgs/msg/Path', _live(QOS_DEPTH), SIMULATOR,
           (RECORDER, RVIZ),
           'Trajectory flown so far by UAV u, one topic per UAV.',
           layout='poses[k].pose.position = waypoint k; frame map'),
@@ -359,8 +374,10 @@ def topics_markdown() -> str:
         '',
         '## QoS',
         '',
-        f'Every topic is reliable, transient_local, keep_last({QOS_DEPTH}), '
-        f'lifespan {HISTORY_S} s: a reliable reader loses a sample '
+        f'The data topics (state, decisions, metrics, /clock) are reliable, transient_local, '
+        f'keep_last({QOS_DEPTH}), lifespan {HISTORY_S} s; the visualization topics (markers, '
+        f'paths) reliable, volatile, keep_last({QOS_DEPTH}), no history (they are drawn from the '
+        'state and are the heaviest topics). A reliable reader loses a sample '
         f'only when it falls more than `depth` samples behind, so a burst of up to {QOS_DEPTH} '
         'messages arrives whole however slow the reader. Transient_local: each publisher keeps '
         f'the messages of its last {HISTORY_S} s (the lifespan; at most `depth`) and sends them to '
