@@ -427,7 +427,7 @@ class Player:
         if self.opt.lockstep:
             for name, cb in ((T.DEVICE_DECISION, self._on_devices), (T.UAV_DECISION, self._on_uavs)):
                 t = T.topic(name)
-                self.node.create_subscription(t.msg_class, t.name, cb, t.qos)
+                self.node.create_subscription(t.msg_class, t.name, cb, t.subscriber_qos)
 
     def _on_signal(self, signum, _frame):
         self.stop_signal = signum
