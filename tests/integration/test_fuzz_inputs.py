@@ -298,7 +298,7 @@ def current_slot(draw):
     return topic, draw(st.integers(0, 2**16)), draw(st.integers(1, 6)), draw(st.booleans())
 
 
-@settings(max_examples=1, deadline=None, derandomize=True, phases=[Phase.generate],
+@settings(max_examples=2, deadline=None, derandomize=True, phases=[Phase.generate],
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(schedule=st.lists(st.tuples(st.integers(2, LAST_SEND), current_slot()), min_size=10,
                          max_size=30))
@@ -319,6 +319,7 @@ def test_current_slot_messages_do_not_break_the_run(schedule, tmp_path, quiet_do
     run_dir = tmp_path / f"run{len(list(tmp_path.iterdir()))}"
     doc, sent, logs, drops = run_fuzzed(run_dir, quiet_domain, recipes_, check=False)
     TRIED[("current", "sent")] += len(sent)
+    print(f"current-slot decisions sent: {Counter(t for t, _, _ in sent)}; dropped: {drops}")
     assert len(doc["per_slot"]) == SLOTS
     for node in NODES:
         assert "Traceback" not in logs[node]
