@@ -44,7 +44,7 @@ class DeviceSchedulerNode(Node):
         self.pub = self.create_publisher(t.msg_class, t.name, t.qos)
         for name, cb in ((T.STATE, self._on_state), (T.UAV_DECISION, self._on_uavs)):
             t = T.topic(name)
-            self.create_subscription(t.msg_class, t.name, cb, t.qos)
+            self.create_subscription(t.msg_class, t.name, cb, t.subscriber_qos)
         self.get_logger().info(f"device_scheduler: device side {self.params.device_side}, "
                                f"tau rule {self.cfg.scheduling.tau_rule}")
 

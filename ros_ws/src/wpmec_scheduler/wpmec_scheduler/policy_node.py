@@ -54,7 +54,7 @@ class PolicyNode(Node):
         self.pub = self.create_publisher(t.msg_class, t.name, t.qos)
         for name, cb in ((T.STATE, self._on_state), (T.DEVICE_DECISION, self._on_devices)):
             t = T.topic(name)
-            self.create_subscription(t.msg_class, t.name, cb, t.qos)
+            self.create_subscription(t.msg_class, t.name, cb, t.subscriber_qos)
         self.get_logger().info(f"policy: {self.params.algorithm}")
 
     @property
