@@ -120,3 +120,19 @@ def test_replace_keeps_validation():
     with pytest.raises(ConfigError):
         WpmecConfig().replace(world__num_devices=-7)
     assert not math.isnan(apply_overrides(cfg, {"world.seed": 2}).world.seed)
+
+
+def test_a_key_given_twice_is_refused_not_silently_overwritten(tmp_path):
+    p = tmp_path / "dup.yaml"
+    p.write_text("world:\n  num_devices: 10\n  num_devices: 12\n")
+    with pytest.raises(ConfigError, match=r"dup.yaml: .*'num_devices' given twice \(first on "
+                                          r"line 2\) \(line 3"):
+        load_config(p)
+
+
+def test_yaml_errors_are_one_line(tmp_path):
+    p = tmp_path / "bad.yaml"
+    p.write_text("world:\n  num_devices: [1, 2\n")
+    with pytest.raises(ConfigError) as err:
+        load_config(p)
+    assert "\n" not in str(err.value) and "line" in str(err.value), str(err.value)

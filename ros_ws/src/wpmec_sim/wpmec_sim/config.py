@@ -46,7 +46,7 @@ def _range_text(meta: Mapping[str, Any]) -> str:
 
 def _check_number(path: str, value: Any, meta: Mapping[str, Any], want_int: bool) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"{path} = {value!r}: expected a {'integer' if want_int else 'number'}"
+        raise ConfigError(f"{path} = {value!r}: expected {'an integer' if want_int else 'a number'}"
                           f" in {_range_text(meta)}")
     if want_int and not float(value).is_integer():
         raise ConfigError(f"{path} = {value!r}: expected an integer in {_range_text(meta)}")
@@ -378,6 +378,33 @@ def make_config(data: Mapping[str, Any] | None = None,
     return cfg
 
 
+def _yaml_problem(exc: Exception) -> str:
+    """One line for a YAML error: what and where (PyYAML's own text spans several lines)."""
+    problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+    mark = getattr(exc, "problem_mark", None)
+    return f"{problem} (line {mark.line + 1}, column {mark.column + 1})" if mark else problem
+
+
+def _strict_loader():
+    import yaml
+
+    class StrictLoader(yaml.SafeLoader):
+        """safe_load that refuses a key given twice in one mapping (safe_load keeps the last,
+        silently)."""
+
+        def construct_mapping(self, node, deep=False):
+            seen = {}
+            for key_node, _ in node.value:
+                key = self.construct_object(key_node, deep=deep)
+                if key in seen:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"key {key!r} given twice (first on line {seen[key]})",
+                        key_node.start_mark)
+                seen[key] = key_node.start_mark.line + 1
+            return super().construct_mapping(node, deep=deep)
+    return StrictLoader
+
+
 def load_yaml_mapping(path: str | Path) -> dict[str, Any]:
     """Read a YAML file that must hold a mapping; errors name the file."""
     import yaml
@@ -387,9 +414,9 @@ def load_yaml_mapping(path: str | Path) -> dict[str, Any]:
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read configuration ({exc.strerror})") from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_strict_loader())
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{p}: not valid YAML ({exc})") from None
+        raise ConfigError(f"{p}: not valid YAML: {_yaml_problem(exc)}") from None
     if data is None:
         return {}
     if not isinstance(data, dict):
