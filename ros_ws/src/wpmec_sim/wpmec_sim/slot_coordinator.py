@@ -9,7 +9,8 @@ deadline passes first, ``finish`` applies the documented fallback and counts a m
 * devices: the device decision of the applied round if it came, else threshold alpha* and
   tau = 0.5 (``env.fallback_device_schedule``).
 
-Messages of another slot (stale or future) are refused with a reason, for the node to count.
+Messages of another slot (stale or future), of a round past ``scheduling.max_rounds`` or of a
+round already taken are refused with a reason, for the node to count.
 """
 from __future__ import annotations
 
@@ -43,6 +44,7 @@ class SlotCoordinator:
         self.state, self.rngs = initial_state(self.cfg, [self.seed])
         self._devices: dict[int, DeviceDecision] = {}
         self._final_uav: tuple[int, UavDecision] | None = None
+        self._uav_rounds: set[int] = set()
         self._started = time.perf_counter()
 
     def resume(self, state: WorldState, rngs: list, deadline_misses: int) -> None:
@@ -56,6 +58,7 @@ class SlotCoordinator:
     def begin_slot(self) -> WorldState:
         """Start collecting the decisions of the current slot; returns its state."""
         self._devices.clear()
+        self._uav_rounds.clear()
         self._final_uav = None
         self._started = time.perf_counter()
         return self.state
@@ -67,9 +70,12 @@ class SlotCoordinator:
             return "future_slot"
         return None
 
+    def _check_round(self, round_index: int) -> str | None:
+        return "wrong_round" if round_index > self.cfg.scheduling.max_rounds else None
+
     def offer_devices(self, slot: int, round_index: int, decision: DeviceDecision) -> str | None:
         """Take a device decision; returns a refusal reason or None."""
-        reason = self._check_slot(slot)
+        reason = self._check_slot(slot) or self._check_round(round_index)
         if reason is None:
             if round_index in self._devices:
                 return "duplicate_round"
@@ -78,13 +84,20 @@ class SlotCoordinator:
 
     def offer_uav(self, slot: int, round_index: int, final: bool,
                   decision: UavDecision) -> str | None:
-        """Take a UAV decision (only the final one matters); returns a refusal reason or None."""
-        reason = self._check_slot(slot)
-        if reason is None and final:
+        """Take a UAV decision (only the final one is applied, the others are checked and
+        counted); returns a refusal reason or None."""
+        reason = self._check_slot(slot) or self._check_round(round_index)
+        if reason is not None:
+            return reason
+        if round_index in self._uav_rounds:
+            return "duplicate_final" if final and self._final_uav is not None else \
+                "duplicate_round"
+        self._uav_rounds.add(round_index)
+        if final:
             if self._final_uav is not None:
                 return "duplicate_final"
             self._final_uav = (round_index, decision)
-        return reason
+        return None
 
     @property
     def ready(self) -> bool:
