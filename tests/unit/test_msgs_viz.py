@@ -36,7 +36,11 @@ def test_scene_markers_structure_and_serialisation():
     ma = scene()
     raw = serialize_message(ma)
     back = deserialize_message(raw, MarkerArray)
-    assert serialize_message(back) == raw  # (colours are float32 on the wire)
+    # (colours are float32 on the wire.) Not compared byte for byte: rclpy leaves the CDR
+    # alignment padding uninitialised, so two serializations of one message can differ there
+    # (seen at byte 48, the padding before the first pose, after other tests filled the heap).
+    again = serialize_message(back)
+    assert len(again) == len(raw) and deserialize_message(again, MarkerArray) == back
     assert len(back.markers) == len(ma.markers) == 1 + 3 + 3 + 1 + 1
     ns = by_ns(ma)
     assert set(ns) == {'devices', 'uavs', 'uav_labels', 'aps', 'laser'}
