@@ -50,7 +50,7 @@ ENCAPSULATION = 4
 #: The largest serialized message (bytes) measured to arrive whole and intact over both the
 #: default transports (SHM + UDPv4) and UDPv4 alone; see the module docstring.
 DELIVERY_LIMIT = 64 * 2**20
-#: The simulator publishes the last this many poses of each UAV's path (simulator_node.py).
+#: The simulator publishes the last this many poses of each UAV's path (simulator_node.py uses this).
 PATH_POSES = 500
 FRAME_ID = 'map'
 

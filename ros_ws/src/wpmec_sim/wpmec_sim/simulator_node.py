@@ -22,6 +22,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from wpmec_msgs_py import topics as T
 from wpmec_msgs_py.contract import DeviceDecisionMsg, InputGuard, UavDecisionMsg
+from wpmec_msgs_py.sizes import PATH_POSES, MessageTooLarge, check_config
 from wpmec_msgs_py.tables import slot_to_stamp
 from wpmec_msgs_py.viz import scene_markers_cdr, uav_path_cdr
 
@@ -33,8 +34,6 @@ from .node_main import run_node
 from .ros_params import declare_dataclass, read_dataclass
 from .slot_coordinator import SlotCoordinator
 
-
-PATH_POSES = 500  # poses of each /wpmec/path/uav_<u>
 
 
 @dataclass(frozen=True)
@@ -66,6 +65,11 @@ class SimulatorNode(Node):
         self.params: SimulatorParams = read_dataclass(self, SimulatorParams, "sim.")
         from .config import validate
         validate(self.params)
+        # every message this scenario publishes must be of a size known to arrive (sizes.py)
+        try:
+            check_config(self.cfg, visualization=self.params.visualization)
+        except MessageTooLarge as exc:
+            raise ConfigError(str(exc)) from None
         self.T = self.cfg.world.slot_length
         self.core = SlotCoordinator(self.cfg, self.cfg.world.seed)
         self.guard = InputGuard(self.get_logger())
@@ -291,7 +295,17 @@ class _CountingPublisher:
 
 
 def _spin_until_done(node: SimulatorNode) -> None:
-    rclpy.spin_until_future_complete(node, node.done)
+    # Not rclpy.spin_until_future_complete: the rclpy of Jazzy adds a done-callback to the future
+    # on every callback it runs (ros2/rclpy#1371, fixed in #1374 after 7.1), which grew the
+    # simulator ~1.6 KB a slot in the 20,000-slot soak. spin_once keeps the memory flat.
+    executor = rclpy.get_global_executor()
+    executor.add_node(node)
+    node.done.add_done_callback(lambda _: executor.wake())
+    try:
+        while rclpy.ok() and not node.done.done():
+            executor.spin_once(timeout_sec=0.5)
+    finally:
+        executor.remove_node(node)
     if node.done.done():
         node.flush()
 
