@@ -5,7 +5,8 @@
 Runs the graph as ``wpmec run`` does (simulator with its checkpoint, device scheduler, policy,
 recorder; visualization on) and samples every node's resident memory (VmRSS) once a second
 with the slot reached (from the simulator's slot journal). Prints the RSS of each node after
-the first 5 % of the slots (start-up done) and at the end, the deadline misses, the slot rate
+the first 5 % of the slots (start-up done), at half way and at the last slot, the peak after
+it (the simulator writing its summary), the deadline misses, the slot rate
 and the decision latency of the first and the last tenth of the run (a queue that grows would
 show as a growing latency), and the bag's size.
 """
@@ -89,7 +90,10 @@ def main() -> None:
         bag_mb = sum(f.stat().st_size for f in (d / "bag").iterdir()) / 2**20
     nodes = [n for n in samples[0] if n not in ("t", "slot")]
     warm = next(s for s in samples if s["slot"] >= 0.05 * a.slots)
-    end = samples[-1]
+    mid = next(s for s in samples if s["slot"] >= 0.5 * a.slots)
+    # the last sample while slots ran; after it the simulator writes its summary
+    end = [s for s in samples if s["slot"] < a.slots][-1]
+    after = samples[samples.index(end) + 1:] or [end]
     lat = np.array([s["decision_latency_s"] for s in doc["per_slot"]])
     tenth = max(1, len(lat) // 10)
     wall = end["t"] - warm["t"]
@@ -100,9 +104,11 @@ def main() -> None:
     print(f"  decision latency first/last tenth  {1e3 * lat[:tenth].mean():.2f} / "
           f"{1e3 * lat[-tenth:].mean():.2f} ms")
     print(f"  bag                           {bag_mb:.1f} MiB")
-    print(f"  {'node':18s} RSS at slot {warm['slot']:>6}   at slot {end['slot']:>6}   growth")
+    print(f"  {'node':18s} RSS at slot {warm['slot']:>6} {mid['slot']:>9} {end['slot']:>9}"
+          f"   growth   peak after the last slot (summary, exit)")
     for n in nodes:
-        print(f"  {n:18s} {warm[n]:10.1f} MB  {end[n]:12.1f} MB  {end[n] - warm[n]:+8.1f} MB")
+        print(f"  {n:18s} {warm[n]:10.1f} MB {mid[n]:6.1f} MB {end[n]:6.1f} MB "
+              f"{end[n] - warm[n]:+6.1f} MB   {max(s[n] for s in after):.1f} MB")
     if a.out:
         Path(a.out).write_text(json.dumps({"samples": samples, "summary": doc["summary"]}))
 

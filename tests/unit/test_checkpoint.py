@@ -4,10 +4,11 @@ import json
 import numpy as np
 import pytest
 
-from wpmec_sim.checkpoint import (CheckpointError, CheckpointWriter, journal_path,
-                                  load_checkpoint, remove_checkpoint)
+from wpmec_sim.checkpoint import (CheckpointError, CheckpointWriter, iter_slot_journal,
+                                  journal_path, load_checkpoint, read_slot_journal,
+                                  remove_checkpoint)
 from wpmec_sim.config import make_config
-from wpmec_sim.metrics import WALL_TIME_KEYS
+from wpmec_sim.metrics import WALL_TIME_KEYS, summarize
 from wpmec_sim.slot_coordinator import SlotCoordinator
 
 CFG = make_config(overrides=["world.num_devices=12", "world.num_uavs=3"])
@@ -117,3 +118,23 @@ def test_short_journal_refused(tmp_path):
     journal_path(path).write_text("{}\n")
     with pytest.raises(CheckpointError, match="1 of 3 slots"):
         load_checkpoint(path, CFG)
+
+
+def test_journal_streams_the_run_and_its_summary(tmp_path):
+    """The simulator's summary of a checkpointed run reads the journal one slot at a time: the
+    lines are the slots' metrics in order, and summarize over that stream equals summarize over
+    the list (the summary of a long run does not hold the run in memory)."""
+    path = tmp_path / "ck.npz"
+    core, w = SlotCoordinator(CFG, 2), CheckpointWriter(path, CFG)
+    for _ in range(9):
+        core.begin_slot()
+        w.save(core.state, core.rngs, core.deadline_misses, core.finish().metrics)
+    w.close()
+    lines = iter_slot_journal(path)
+    assert not isinstance(lines, list)
+    slots = [json.loads(line) for line in lines]
+    assert [s["slot"] for s in slots] == list(range(9)) and slots == read_slot_journal(path)
+    streamed = summarize(json.loads(line) for line in iter_slot_journal(path))
+    assert streamed == summarize(slots) and streamed["slots"] == 9
+    assert streamed["missed_total"] == 9    # no decisions came: every slot fell back
+    assert list(iter_slot_journal(tmp_path / "none.npz")) == []

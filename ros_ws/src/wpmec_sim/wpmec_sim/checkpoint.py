@@ -21,6 +21,7 @@ import io
 import json
 import os
 import zipfile
+from collections.abc import Iterator
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -123,10 +124,20 @@ def load_checkpoint(path: str | os.PathLike, cfg: WpmecConfig) -> Checkpoint | N
 
 def read_slot_journal(path: str | os.PathLike) -> list[dict]:
     """Every slot's metrics in the journal of the checkpoint at ``path`` (a run's record)."""
+    return [json.loads(line) for line in iter_slot_journal(path)]
+
+
+def iter_slot_journal(path: str | os.PathLike) -> Iterator[str]:
+    """The journal's lines (one JSON object per slot), read one at a time: a long run's
+    journal is not loaded whole."""
     p = journal_path(path)
     if not p.exists():
-        return []
-    return [json.loads(line) for line in p.read_text(encoding="utf-8").splitlines() if line]
+        return
+    with p.open(encoding="utf-8") as f:
+        for line in f:
+            line = line.strip()
+            if line:
+                yield line
 
 
 def _read_journal(path: Path, slots: int, where: str) -> list[dict]:

@@ -7,6 +7,8 @@ averages: mean efficiency (Mbit/J), mean bits per slot, mean energy per slot.
 from __future__ import annotations
 
 import math
+from array import array
+from collections.abc import Iterable
 
 import numpy as np
 from wpmec_msgs_py.schema import METRICS_LABELS  # numpy-only: the one list of metric names
@@ -36,15 +38,35 @@ def slot_metrics(record: SlotRecord, slot_length: float, env: int = 0, **extra) 
     return out
 
 
-def summarize(slots: list[dict]) -> dict:
-    """The run's averages; efficiency is the mean of per-slot eta (the paper's definition)."""
-    if not slots:
+_MEAN_KEYS = ("efficiency", "bits", "bits_local", "bits_offloaded", "energy", "energy_devices",
+              "energy_uavs", "uav_violations", "device_shortfalls", "tau", "audit_error")
+# reported only when some slot has them (the loop's keys: the headless env has no misses)
+_OPTIONAL_KEYS = ("n_starved", "infeasible", "missed", "rounds", "theorem3_differs")
+
+
+def summarize(slots: Iterable[dict]) -> dict:
+    """The run's averages; efficiency is the mean of per-slot eta (the paper's definition).
+    ``slots`` is iterated once (a generator over a long run's journal need not be a list)."""
+    cols = {k: array("d") for k in _MEAN_KEYS + _OPTIONAL_KEYS}
+    present: set[str] = set()
+    lat = array("d")
+    n = 0
+    for s in slots:
+        n += 1
+        for k, c in cols.items():
+            v = s.get(k, 0.0)
+            c.append(math.nan if v is None else v)
+        present.update(k for k in _OPTIONAL_KEYS if k in s)
+        if "decision_latency_s" in s:
+            lat.append(s["decision_latency_s"])
+    if not n:
         return {"slots": 0}
+
     def col(k):
-        return np.array([s.get(k, 0.0) for s in slots], dtype=float)
+        return np.frombuffer(cols[k], dtype=float)
     eff = col("efficiency")
     out = {
-        "slots": len(slots),
+        "slots": n,
         "efficiency_mbit_per_j": float(eff.mean() / 1e6),
         "efficiency_std_mbit_per_j": float(eff.std() / 1e6),
         "bits_per_slot": float(col("bits").mean()),
@@ -58,12 +80,11 @@ def summarize(slots: list[dict]) -> dict:
         "mean_tau": float(col("tau").mean()),
         "max_audit_error": float(col("audit_error").max()),
     }
-    for key in ("n_starved", "infeasible", "missed", "rounds", "theorem3_differs"):
-        if any(key in s for s in slots):
+    for key in _OPTIONAL_KEYS:
+        if key in present:
             v = col(key)
             out[f"{key}_total" if key != "rounds" else "mean_rounds"] = (
                 float(v.mean()) if key == "rounds" else int(v.sum()))
-    lat = [s["decision_latency_s"] for s in slots if "decision_latency_s" in s]
     if lat:
         out["mean_decision_latency_ms"] = float(np.mean(lat) * 1e3)
     return {k: (v if not isinstance(v, float) or math.isfinite(v) else None)

@@ -9,6 +9,7 @@ wall-time deadline passes — step the physics, publish /wpmec/metrics and the v
 from __future__ import annotations
 
 import json
+import os
 import time
 from collections import Counter, deque
 from dataclasses import dataclass
@@ -26,7 +27,7 @@ from wpmec_msgs_py.sizes import PATH_POSES, MessageTooLarge, check_config
 from wpmec_msgs_py.tables import slot_to_stamp
 from wpmec_msgs_py.viz import scene_markers_cdr, uav_path_cdr
 
-from .checkpoint import CheckpointError, CheckpointWriter, load_checkpoint, read_slot_journal
+from .checkpoint import CheckpointError, CheckpointWriter, iter_slot_journal, load_checkpoint
 from .config import ConfigError, WpmecConfig, param, to_dict
 from .messages import devices_from_msg, metrics_to_msg, state_to_msg, uav_from_msg
 from .metrics import summarize
@@ -272,12 +273,23 @@ class SimulatorNode(Node):
             return
         path = Path(self.params.summary_path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        per_slot = self.slot_metrics if self.checkpoint is None else \
-            read_slot_journal(self.params.checkpoint)
-        doc = {"mode": "graph", "config": to_dict(self.cfg), "summary": summarize(per_slot),
-               "dropped_messages": self.guard.summary(), "published": dict(self.published),
-               "per_slot": per_slot}
-        path.write_text(json.dumps(doc, indent=1))
+        if self.checkpoint is None:
+            def per_slot_json():
+                return (json.dumps(m) for m in self.slot_metrics)
+        else:   # from the journal, one slot at a time (20,000 slots held whole took ~190 MB)
+            def per_slot_json():
+                return iter_slot_journal(self.params.checkpoint)
+        head = {"mode": "graph", "config": to_dict(self.cfg),
+                "summary": summarize(json.loads(line) for line in per_slot_json()),
+                "dropped_messages": self.guard.summary(), "published": dict(self.published)}
+        text = json.dumps(head, indent=1)
+        tmp = path.with_name(path.name + ".tmp")
+        with tmp.open("w", encoding="utf-8") as f:
+            f.write(text[:-2] + ',\n "per_slot": [')   # text ends with "\n}"
+            for i, line in enumerate(per_slot_json()):
+                f.write(("\n  " if i == 0 else ",\n  ") + line)
+            f.write("\n ]\n}\n")
+        os.replace(tmp, path)
 
 
 class _CountingPublisher:
