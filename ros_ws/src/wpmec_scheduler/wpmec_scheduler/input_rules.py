@@ -64,6 +64,19 @@ def _slot_reason(msg_slot: int, slot: int) -> str | None:
     return None
 
 
+def _round_reason(m: Any, slot: int, slot_done: bool, expected_round: int) -> str | None:
+    """Both decision nodes' rule for a message of a slot not held early: of slot ``slot``,
+    before the slot's final (``slot_done``), of the round expected next."""
+    reason = _slot_reason(m.slot, slot)
+    if reason is not None:
+        return reason
+    if slot_done:
+        return "after_final"
+    if m.round != expected_round:
+        return "wrong_round"
+    return None
+
+
 def uav_decision_reason(m: Any, slot: int, rounds_answered: int, final_seen: bool,
                         late_final: tuple[int, int] | None = None) -> str | None:
     """The device scheduler on slot ``slot``, having answered round ``rounds_answered`` and
@@ -73,14 +86,7 @@ def uav_decision_reason(m: Any, slot: int, rounds_answered: int, final_seen: boo
     can overtake it): that one message is ``LATE_FINAL`` (not a drop; nothing to do)."""
     if m.final and late_final is not None and (m.slot, m.round) == tuple(late_final):
         return LATE_FINAL
-    reason = _slot_reason(m.slot, slot)
-    if reason is not None:
-        return reason
-    if final_seen:
-        return "after_final"
-    if m.round != rounds_answered:
-        return "wrong_round"
-    return None
+    return _round_reason(m, slot, final_seen, rounds_answered)
 
 
 def device_decision_reason(m: Any, slot: int, next_round: int, final_sent: bool,
@@ -94,11 +100,4 @@ def device_decision_reason(m: Any, slot: int, next_round: int, final_sent: bool,
         if early is not None:
             return "duplicate_round" if early.slot == m.slot else "future_slot"
         return EARLY
-    reason = _slot_reason(m.slot, slot)
-    if reason is not None:
-        return reason
-    if final_sent:
-        return "after_final"
-    if m.round != next_round:
-        return "wrong_round"
-    return None
+    return _round_reason(m, slot, final_sent, next_round)
