@@ -32,10 +32,11 @@ def run(start_graph, tmp_path, faults, slots=120):
     for name in ("device_scheduler", "policy"):
         for n, topic in re.findall(r"published (\d+) messages on (\S+)", g.logs[name].read_text()):
             published[topic] = int(n)
-    # the injector accounts for every decision that was sent through it
+    # the injector accounts for every decision that was sent through it (a delayed one can
+    # still be waiting when the graph stops: undelivered)
     for topic in DECISIONS:
         sent = published[injected_topic(topic)]   # the decision nodes publish to the link
-        assert link["relayed"].get(topic, 0) + link["dropped"].get(topic, 0) == sent
+        assert sum(link[k].get(topic, 0) for k in ("relayed", "dropped", "undelivered")) == sent
     return doc, link
 
 

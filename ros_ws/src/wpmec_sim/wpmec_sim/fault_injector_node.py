@@ -7,7 +7,8 @@ CDR bytes, nothing is decoded on the way) and, per ``FaultParams``, drops it or 
 on ``name`` after its delay. Delayed messages wait in a heap served by one thread, so a delay
 costs no executor wake-ups, and their order can change under jitter, as on a real network.
 
-At exit it prints, per topic, what it relayed, dropped and delayed, and writes the slots of the
+At exit it prints, per topic, what it relayed, dropped and delayed, and what was still waiting
+out its delay (undelivered), and writes the slots of the
 dropped messages to ``summary_path`` (JSON) for the tests to compare with the simulator's misses.
 
     ros2 run wpmec_sim fault_injector --ros-args -p drop:=0.1 -p delay:=0.02
@@ -117,13 +118,17 @@ class FaultInjectorNode(Node):
             self._stop = True
             self._wake.notify()
         self._sender.join(timeout=1)
+        # still waiting out their delay when the node stopped: taken, never sent
+        undelivered = Counter(name for _, _, name, _ in self._heap)
         for name in self.pubs:
             print(f"[fault_injector] {name}: relayed {self.relayed[name]} (delayed "
-                  f"{self.delayed[name]}), dropped {self.dropped[name]}", flush=True)
+                  f"{self.delayed[name]}), dropped {self.dropped[name]}, undelivered at exit "
+                  f"{undelivered[name]}", flush=True)
         if self.params.summary_path:
             Path(self.params.summary_path).write_text(json.dumps({
                 "relayed": dict(self.relayed), "delayed": dict(self.delayed),
-                "dropped": dict(self.dropped), "dropped_slots": self.dropped_slots}))
+                "dropped": dict(self.dropped), "undelivered": dict(undelivered),
+                "dropped_slots": self.dropped_slots}))
 
 
 def injected_topic(name: str) -> str:
