@@ -140,6 +140,13 @@ class Hostile:
         return all(p.get_subscription_count() >= len(SUBSCRIBERS[n]) + (n in self.real)
                    for n, p in self.pubs.items())
 
+    def let_the_run_start(self):
+        """Subscribe to the state: the simulator waits for this subscriber before slot 0
+        (extra_state_subscribers). Called once ``matched``: a 120-slot run at rate 0 takes about
+        a second, and a first run once matched this node's publishers only at slot 79."""
+        t = T.topic(T.STATE)
+        self.node.create_subscription(t.msg_class, t.name, lambda _: None, t.subscriber_qos)
+
     def build(self, recipe, slot):
         if recipe.kind != "replay":
             return recipe.build(slot, TSLOT, M, U)
@@ -187,12 +194,15 @@ def run_fuzzed(run_dir: Path, domain: int, schedule, slots=SLOTS, check=True):
     """One graph run with ``schedule`` sent into it; returns (summary, sent, logs, drops)."""
     run_dir.mkdir(parents=True)
     opt = RunOptions(algorithm="greedy", slots=slots, rate=0.0, decision_timeout=2.0,
-                     visualization=False, summary_path=str(run_dir / "summary.json"))
+                     visualization=False, summary_path=str(run_dir / "summary.json"),
+                     extra_state_subscribers=1)
     hostile = Hostile(domain)
     g = Graph(CFG, opt, run_dir, domain)
     try:
         g.start()
         assert hostile.spin_until(hostile.matched, 30), g.log_tail("simulator")
+        assert hostile.done == -1, hostile.done    # the simulator waits for the next line
+        hostile.let_the_run_start()
         hostile.spin_until(lambda: False, 0.3)      # the subscribers' side of the match
         sent, at_last = hostile.send(schedule, check)
         assert at_last < slots - 20, f"the run was nearly over ({at_last}) at the last send"

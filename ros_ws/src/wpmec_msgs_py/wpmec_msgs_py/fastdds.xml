@@ -7,7 +7,8 @@
   * leaseAnnouncement 0.25 s (Fast DDS default 3 s): the running participants announce
     themselves this often, so a restarted one learns of them, and matches its endpoints, within
     a quarter second. Measured (kill -9 + restart of the device scheduler, 100 ms slots):
-    default 15-22 slots missed after the node was constructed, with this profile 0.
+    default 15-22 slots missed after the node was constructed, with this profile 0-14
+    (its first decided slot 0.3-1.4 s after it was constructed; it varies from run to run).
   * leaseDuration 5 s (default 20 s): a killed participant leaves the graph (ros2 node list,
     publisher counts) 5 s after its last announcement instead of 20 s.
 

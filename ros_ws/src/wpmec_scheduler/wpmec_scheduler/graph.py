@@ -54,6 +54,8 @@ class RunOptions:
     record_topics: str = ""   # recorder's topics ('' = all of the run)
     checkpoint_path: str = ""  # simulator's checkpoint ('' = none); a restarted one resumes
     faults: FaultParams | None = None   # a lossy link for the decisions (fault_injector)
+    # more /wpmec/state subscribers (a test's observer) that the simulator waits for before slot 0
+    extra_state_subscribers: int = 0
 
 
 def node_parameters(cfg: WpmecConfig, opt: RunOptions) -> dict[str, dict]:
@@ -66,7 +68,7 @@ def node_parameters(cfg: WpmecConfig, opt: RunOptions) -> dict[str, dict]:
                       "sim.slots": opt.slots, "sim.summary_path": opt.summary_path,
                       "sim.checkpoint": opt.checkpoint_path,
                       "sim.visualization": opt.visualization,
-                      "sim.expect_nodes": 3 if opt.record else 2,
+                      "sim.expect_nodes": (3 if opt.record else 2) + opt.extra_state_subscribers,
                       "sim.expect_recorders": 1 if opt.record else 0},
         "device_scheduler": {**scenario, "scheduler.device_side": side},
         "policy": {**scenario, "policy.algorithm": opt.algorithm, "policy.model_dir": opt.model_dir},
