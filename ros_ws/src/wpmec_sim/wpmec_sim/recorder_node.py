@@ -41,7 +41,6 @@ Without a restart, ``wpmec bag recover <bag_dir>`` gets back every completed chu
 """
 from __future__ import annotations
 
-import signal
 import sys
 import time
 from collections import Counter
@@ -58,6 +57,7 @@ from wpmec_msgs_py.topics import QOS_DEPTH
 from .bag import BagError, qos_from_endpoints, type_hash
 from .bag.resume import digest, resume_bag
 from .config import ConfigError, param
+from .node_main import StopRequest
 from .ros_params import declare_dataclass, read_dataclass
 
 __all__ = ['RecorderParams', 'RecorderNode', 'resolve_topics', 'reader_qos', 'main']
@@ -259,25 +259,21 @@ class RecorderNode(Node):
 
 
 def main(args=None):
-    # Our own SIGINT/SIGTERM handling: rclpy's would shut the context down at once, and what has
-    # arrived but not been taken yet would be lost; here the recorder drains, then closes.
-    stop = {"signal": None}
-
-    def on_signal(signum, _frame):
-        stop["signal"] = signum
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    # Our own SIGINT/SIGTERM handling (node_main.StopRequest): rclpy's would shut the context
+    # down at once, and what has arrived but not been taken yet would be lost; here the
+    # recorder drains, then closes the bag, and only the teardown after that is timed.
+    stop = StopRequest("recorder")
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     code = 0
+    clean = False
     try:
         node = RecorderNode()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         period = node.params.poll_period
         next_spin = 0.0
-        while stop["signal"] is None and rclpy.ok():
+        while not stop.requested.is_set() and rclpy.ok():
             if not node.poll():
                 time.sleep(period)
             now = time.monotonic()
@@ -286,6 +282,7 @@ def main(args=None):
                 node._discover()
                 executor.spin_once(timeout_sec=0)
                 next_spin = now + 0.1
+        stop.left_loop()
         drain, stopped = node.params.drain_s, time.monotonic()
         end = stopped + 10 * drain
         while time.monotonic() < end and \
@@ -293,6 +290,7 @@ def main(args=None):
             if not node.poll():
                 time.sleep(min(period, drain))
         node.poll()
+        clean = True
     except ConfigError as exc:
         print(f"recorder: invalid parameter: {exc}", file=sys.stderr)
         code = 2
@@ -300,12 +298,16 @@ def main(args=None):
         print(f"recorder: {exc}", file=sys.stderr)
         code = 1
     finally:
+        stop.left_loop()
         if node is not None:
             try:
                 node.close()
             except BagError as exc:
                 print(f"recorder: closing the bag failed: {exc}", file=sys.stderr)
                 code = 1
+        stop.exit_code = code if clean or code else 1
+        stop.teardown()
+        if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
     if code:

@@ -306,24 +306,8 @@ class _CountingPublisher:
         return getattr(self._publisher, name)
 
 
-def _spin_until_done(node: SimulatorNode) -> None:
-    # Not rclpy.spin_until_future_complete: the rclpy of Jazzy adds a done-callback to the future
-    # on every callback it runs (ros2/rclpy#1371, fixed in #1374 after 7.1), which grew the
-    # simulator ~1.6 KB a slot in the 20,000-slot soak. spin_once keeps the memory flat.
-    executor = rclpy.get_global_executor()
-    executor.add_node(node)
-    node.done.add_done_callback(lambda _: executor.wake())
-    try:
-        while rclpy.ok() and not node.done.done():
-            executor.spin_once(timeout_sec=0.5)
-    finally:
-        executor.remove_node(node)
-    if node.done.done():
-        node.flush()
-
-
 def main(args=None):
-    run_node(SimulatorNode, "simulator", args, spin=_spin_until_done)
+    run_node(SimulatorNode, "simulator", args)
 
 
 if __name__ == "__main__":

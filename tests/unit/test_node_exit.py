@@ -1,0 +1,66 @@
+"""How a node process ends on SIGINT/SIGTERM (node_main.StopRequest): in order when it can, and
+within EXIT_GRACE_S when the main loop or the middleware's teardown hangs (no SIGKILL needed)."""
+import signal
+import subprocess
+import sys
+import time
+
+from wpmec_sim.node_main import EXIT_GRACE_S
+
+SCRIPT = r"""
+import sys, time
+from wpmec_sim.node_main import StopRequest
+stop = StopRequest("probe")
+print("ready", flush=True)
+mode = sys.argv[1]
+if mode == "orderly":
+    stop.requested.wait(30)
+    stop.left_loop()
+    time.sleep(EXIT_AFTER)        # an at_exit that takes longer than the grace: not timed
+    stop.exit_code = 0
+    stop.teardown()
+    print("done", flush=True)
+elif mode == "stuck_loop":
+    time.sleep(60)                # the main loop never looks at the request
+elif mode == "stuck_teardown":
+    stop.requested.wait(30)
+    stop.left_loop()
+    stop.exit_code = 0            # the node's work is done
+    stop.teardown()
+    time.sleep(60)                # the middleware's teardown hangs
+""".replace("EXIT_AFTER", str(EXIT_GRACE_S + 1))
+
+
+def run(mode, sig=signal.SIGINT):
+    p = subprocess.Popen([sys.executable, "-c", SCRIPT, mode], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    try:
+        assert p.stdout.readline().strip() == "ready"
+        t0 = time.monotonic()
+        p.send_signal(sig)
+        out, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    return p.returncode, time.monotonic() - t0, out, err
+
+
+def test_orderly_exit_is_not_cut_short():
+    # (SIGTERM and SIGINT through real nodes: tests/integration/test_node_lifecycle.py)
+    code, took, out, err = run("orderly")
+    assert code == 0 and "done" in out and err == "", (code, err)
+    assert took > EXIT_GRACE_S + 1      # what the node does at exit is not timed
+
+
+def test_a_main_loop_that_never_stops_ends_with_1():
+    code, took, _, err = run("stuck_loop")
+    assert code == 1, err
+    assert "the main loop did not stop" in err
+    assert EXIT_GRACE_S <= took < EXIT_GRACE_S + 5
+
+
+def test_a_hung_teardown_after_the_work_ends_with_0():
+    code, took, _, err = run("stuck_teardown", signal.SIGTERM)
+    assert code == 0, err
+    assert "the middleware teardown did not finish" in err
+    assert EXIT_GRACE_S <= took < EXIT_GRACE_S + 5
