@@ -57,6 +57,11 @@ def diagnose(bag_dir, counts, published) -> dict:
     return out
 
 
+def viz_stamp(msg):
+    """The slot stamp of a visualization message: a Path's header, a MarkerArray's markers'."""
+    return msg.header.stamp if hasattr(msg, "header") else msg.markers[0].header.stamp
+
+
 def test_recorder_killed_and_restarted_bag_has_every_slot(start_graph, tmp_path, ros_domain,
                                                           capsys):
     t_test = time.monotonic()
@@ -98,10 +103,21 @@ def test_recorder_killed_and_restarted_bag_has_every_slot(start_graph, tmp_path,
     kept = {n for n in published if T.topic(n).qos.durability == DurabilityPolicy.TRANSIENT_LOCAL}
     assert {n: counts.get(n) for n in kept} == {n: published[n] for n in kept}, \
         (diagnose(bag_dir, counts, published), log[-3000:])
-    down = restart_slot - kill_slot
+    # The gap of each: one run of slots from at most a chunk (flush_period 1 s = 20 slots)
+    # before the kill, which the killed recorder had not written, to the restarted recorder's
+    # match of the topic (its start-up, a rebuild of bag_0 and discovery: 2-7 s measured).
+    viz_gaps = {}
     for name in set(published) - kept:
-        assert published[name] - 3 * down <= counts[name] < published[name], \
-            (name, counts[name], published[name], down)
+        msg_class = T.topic(name).msg_class
+        have = sorted(stamp_to_slot(viz_stamp(deserialize_message(m.data, msg_class)), Tslot)
+                      for m in bag.messages(name))
+        assert len(have) == len(set(have)) == counts[name] < published[name], (name, have)
+        gap = sorted(set(range(SLOTS)) - set(have))
+        assert gap == list(range(gap[0], gap[-1] + 1)), (name, gap)    # one run
+        assert kill_slot - 25 <= gap[0] <= kill_slot + 5 and gap[-1] >= restart_slot - 1, \
+            (name, gap[0], gap[-1], kill_slot, restart_slot)
+        assert gap[-1] < SLOTS - 20, (name, gap[-1])     # the restarted recorder took it up
+        viz_gaps[name] = (gap[0], gap[-1])
     state_slots, metric_rows = [], {}
     for m in bag.messages([T.STATE, T.METRICS]):
         if m.topic == T.STATE:
@@ -140,6 +156,7 @@ def test_recorder_killed_and_restarted_bag_has_every_slot(start_graph, tmp_path,
               f"{(first_new - killed_at) / 1e9:.2f} s (restart -> first "
               f"{(first_new - restarted_at) / 1e9:.2f} s); "
               f"bag_0 kept {in_first} messages, {dropped} resent ones dropped as duplicates; "
+              f"visualization topics missing slots {sorted(set(viz_gaps.values()))}; "
               f"test {time.monotonic() - t_test:.1f} s")
     assert dropped > 0      # the history overlapped bag_0: the dedupe was exercised
 
