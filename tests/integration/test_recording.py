@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 from mcap.exceptions import McapError
+from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap.records import Message
 from mcap_ros2.reader import read_ros2_messages
@@ -289,7 +290,12 @@ def test_corrupt_truncated_and_foreign_bags_give_one_line_errors(recorded, tmp_p
     (truncated / "truncated_0.mcap").write_bytes(data[: len(data) // 2])
     flipped = copy("flipped")
     data = bytearray((flipped / "flipped_0.mcap").read_bytes())
-    data[len(data) // 3] ^= 0xFF                         # inside a chunk
+    # inside a chunk's data (the middle chunk: with flush_period a bag has many small chunks,
+    # and a byte a third into the file could land in a message index, which no reader checks)
+    with (good / "bag_0.mcap").open("rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    middle = chunks[len(chunks) // 2]
+    data[middle.chunk_start_offset + middle.chunk_length // 2] ^= 0xFF
     (flipped / "flipped_0.mcap").write_bytes(bytes(data))
     sqlite = tmp_path / "sqlite"
     sqlite.mkdir()
