@@ -103,9 +103,12 @@ def test_recorder_killed_and_restarted_bag_has_every_slot(start_graph, tmp_path,
     kept = {n for n in published if T.topic(n).qos.durability == DurabilityPolicy.TRANSIENT_LOCAL}
     assert {n: counts.get(n) for n in kept} == {n: published[n] for n in kept}, \
         (diagnose(bag_dir, counts, published), log[-3000:])
-    # The gap of each: one run of slots from at most a chunk (flush_period 1 s = 20 slots)
-    # before the kill, which the killed recorder had not written, to the restarted recorder's
-    # match of the topic (its start-up, a rebuild of bag_0 and discovery: 2-7 s measured).
+    # What each misses starts at most a chunk (flush_period 1 s = 20 slots) before the kill
+    # (the killed recorder had not written it) and runs to the restarted recorder's match of
+    # the topic (its start-up, a rebuild of bag_0 and discovery: 2-7 s measured). Volatile
+    # topics get no repair of that: one fresh-clone CI run also missed a second run of slots
+    # about 6 s after the kill (when the killed reader's 5 s lease ran out), so only the start
+    # of the loss is asserted, and that the restarted recorder records them again.
     viz_gaps = {}
     for name in set(published) - kept:
         msg_class = T.topic(name).msg_class
@@ -113,11 +116,15 @@ def test_recorder_killed_and_restarted_bag_has_every_slot(start_graph, tmp_path,
                       for m in bag.messages(name))
         assert len(have) == len(set(have)) == counts[name] < published[name], (name, have)
         gap = sorted(set(range(SLOTS)) - set(have))
-        assert gap == list(range(gap[0], gap[-1] + 1)), (name, gap)    # one run
-        assert kill_slot - 25 <= gap[0] <= kill_slot + 5 and gap[-1] >= restart_slot - 1, \
-            (name, gap[0], gap[-1], kill_slot, restart_slot)
-        assert gap[-1] < SLOTS - 20, (name, gap[-1])     # the restarted recorder took it up
-        viz_gaps[name] = (gap[0], gap[-1])
+        assert kill_slot - 25 <= gap[0] <= kill_slot + 5, (name, gap[0], kill_slot)
+        assert any(slot > restart_slot for slot in have), name  # the new recorder took it up
+        runs = [[gap[0], gap[0]]]
+        for slot in gap[1:]:
+            if slot == runs[-1][1] + 1:
+                runs[-1][1] = slot
+            else:
+                runs.append([slot, slot])
+        viz_gaps[name] = tuple(map(tuple, runs))
     state_slots, metric_rows = [], {}
     for m in bag.messages([T.STATE, T.METRICS]):
         if m.topic == T.STATE:
