@@ -274,13 +274,17 @@ class SimulatorNode(Node):
         path = Path(self.params.summary_path)
         path.parent.mkdir(parents=True, exist_ok=True)
         if self.checkpoint is None:
+            summary = summarize(self.slot_metrics)
+
             def per_slot_json():
                 return (json.dumps(m) for m in self.slot_metrics)
         else:   # from the journal, one slot at a time (20,000 slots held whole took ~190 MB)
+            summary = summarize(json.loads(line)
+                                for line in iter_slot_journal(self.params.checkpoint))
+
             def per_slot_json():
                 return iter_slot_journal(self.params.checkpoint)
-        head = {"mode": "graph", "config": to_dict(self.cfg),
-                "summary": summarize(json.loads(line) for line in per_slot_json()),
+        head = {"mode": "graph", "config": to_dict(self.cfg), "summary": summary,
                 "dropped_messages": self.guard.summary(), "published": dict(self.published)}
         text = json.dumps(head, indent=1)
         tmp = path.with_name(path.name + ".tmp")
