@@ -97,7 +97,7 @@ def test_decision_node_killed_then_restarted(start_graph, tmp_path, ros_domain, 
           f"clean slots in a row {steady - t_restart:.2f} s; slots of 100 ms missed after it "
           f"was constructed {missed_after_up}, later misses {late}")
     # "Rejoins within a slot or two" of being up: of a real-time run's slots (T = 1 s). What
-    # it waits for is DDS discovery of the new participant (announcements every 0.25 s,
+    # it waits for is most likely DDS discovery of the new participant (announcements every 0.25 s,
     # wpmec_msgs_py/fastdds.xml): measured 0.1-1.4 s on the loaded 2-core machine (1-14 of
     # these 100 ms slots; 1.5-2.2 s with Fast DDS's default 3 s announcements).
     assert back - t_up <= 2.0, (back - t_up, missed_after_up)

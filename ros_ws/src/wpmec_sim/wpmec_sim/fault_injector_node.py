@@ -8,8 +8,8 @@ on ``name`` after its delay. Delayed messages wait in a heap served by one threa
 costs no executor wake-ups, and their order can change under jitter, as on a real network.
 
 At exit it prints, per topic, what it relayed, dropped and delayed, and what was still waiting
-out its delay (undelivered), and writes the slots of the
-dropped messages to ``summary_path`` (JSON) for the tests to compare with the simulator's misses.
+out its delay (undelivered), and writes the slots of the dropped messages to ``summary_path``
+(JSON) for the tests to compare with the simulator's misses.
 
     ros2 run wpmec_sim fault_injector --ros-args -p drop:=0.1 -p delay:=0.02
 """

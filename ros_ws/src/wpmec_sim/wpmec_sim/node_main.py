@@ -117,7 +117,7 @@ def run_node(factory, name: str, args=None) -> None:
         print(f"{name}: invalid parameter: {exc}", file=sys.stderr)
         stop.exit_code = 2
         sys.exit(2)
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:   # (no KeyboardInterrupt: StopRequest takes SIGINT)
         clean = True
     finally:
         stop.left_loop()
