@@ -29,6 +29,13 @@ _ALLOWED_BITS = np.array([1, 2, 4, 8])  # bit d of a code: heading d stays insid
 # devices (alpha = 1) offload in phase 1, type-2 devices (alpha = 0) in phase 2.
 _PHASE_OFFLOADER = np.array([1, 0], dtype=np.int8)[:, None, None]
 
+# A device phase counts as a shortfall only when its energy deficit exceeds this. The device
+# scheduler plans to the energy bound with a 1e-12 tolerance, which leaves deficits of about
+# 1e-13 J on the binding tau bound: rounding, not an empty battery; those are counted apart
+# (device_shortfalls_rounding). 1e-9 J is far above that rounding and far below what a phase
+# consumes (mJ and more).
+SHORTFALL_TOLERANCE_J = 1e-9
+
 
 @dataclass
 class WorldState:
@@ -107,7 +114,9 @@ class SlotRecord:
     uav_violation: np.ndarray      # (N, U) bool: (10c) failed for the requested beta
     uav_violations: np.ndarray     # (N,) count
     uav_unpaid: np.ndarray         # (N,) J a charging UAV could not pay even with its harvest
-    device_shortfalls: np.ndarray  # (N,) devices that ran a phase at a fraction (battery empty)
+    device_shortfalls: np.ndarray  # (N,) devices short of energy in a phase by more than
+    #                                SHORTFALL_TOLERANCE_J (ran it at a fraction: battery empty)
+    device_shortfalls_rounding: np.ndarray  # (N,) devices short by at most that (rounding) only
     tau: np.ndarray
     n_type1_devices: np.ndarray
     n_type2_devices: np.ndarray
@@ -451,16 +460,18 @@ def apply_slot(state: WorldState, plan: SlotPlan, devices: DeviceDecision, cfg: 
     np.multiply(frac * k.device_cpu_rate[bool(devices.local)], dur, out=bits_local)
     np.multiply(frac * rate * dur, offloading, out=bits_off)
 
-    dev_rows = np.empty((9, n, m))
+    dev_rows = np.empty((10, n, m))
     np.add(block[:, 0], block[:, 1], out=dev_rows[:5])   # phase 1 + phase 2
     dev_rows[5] = state.device_energy
     dev_rows[6] = energy
-    short = frac < _ONE
+    short = consume - available > SHORTFALL_TOLERANCE_J
     np.logical_or(short[0], short[1], out=dev_rows[7])   # short of energy in some phase
     dev_rows[8] = alpha
+    minor = frac < _ONE                                  # any deficit, rounding included
+    np.greater(np.logical_or(minor[0], minor[1]), dev_rows[7], out=dev_rows[9])
     dev_sums = np.add.reduce(dev_rows, axis=-1)
     b_l, b_o, e_dev, h_dev, w_dev, e_before, e_after = dev_sums[:7]
-    n_short, n_t1 = dev_sums[7:].astype(np.int_)        # exact: sums of small integers
+    n_short, n_t1, n_short_rounding = dev_sums[7:].astype(np.int_)  # exact: sums of 0/1
 
     total_e = e_dev + e_uav
     bits = b_l + b_o
@@ -476,6 +487,7 @@ def apply_slot(state: WorldState, plan: SlotPlan, devices: DeviceDecision, cfg: 
         harvested_devices=h_dev, harvested_uavs=h_uav, wasted_devices=w_dev, wasted_uavs=w_uav,
         uav_violation=violation, uav_violations=n_violations,
         uav_unpaid=unpaid_sum, device_shortfalls=n_short,
+        device_shortfalls_rounding=n_short_rounding,
         tau=tau.copy(), n_type1_devices=n_t1, n_type2_devices=m - n_t1,
         n_type1_uavs=u_t1, n_type2_uavs=n_uav - u_t1, audit_error=audit,
         beta=beta, uav_xy=plan.uav_xy)
