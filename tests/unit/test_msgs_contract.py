@@ -50,7 +50,8 @@ def uav_decision(U=4, **kw):
 
 def metrics(**kw):
     d = {k: float(i) + 0.5 for i, k in enumerate(METRICS_LABELS)}
-    d.update(slot=12, uav_violations=0, device_shortfalls=3, n_starved=1, infeasible=0, tau=0.4375,
+    d.update(slot=12, uav_violations=0, device_shortfalls=3, device_shortfalls_rounding=2,
+             n_starved=1, infeasible=0, tau=0.4375,
              deadline_misses=2, missed=0, rounds=3, efficiency=1.2345678901234567e6,
              n_type1_devices=30, n_type2_devices=10, n_type1_uavs=3, n_type2_uavs=1)
     d.update(kw)

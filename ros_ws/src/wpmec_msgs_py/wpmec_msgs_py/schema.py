@@ -81,7 +81,15 @@ UAV_FIELDS = _pick(STATE_FIELDS, ('id', 'x', 'y', 'z', 'energy', 'beta'))
 UAV_DTYPE = schema_dtype(UAV_FIELDS)
 
 _ROUND = FieldSpec('round', '<u4', 'alternation round i >= 1 (same in every row)')
-_FINAL = FieldSpec('final', '<u1', '1 on the last round of the slot, the one applied (same in every row)')
+# Who ends a slot's alternation: the policy (converged, or round I_max). The device scheduler
+# cannot know that a round converges, so its flag marks only the round that must be the last.
+_DEVICE_FINAL = FieldSpec('final', '<u1', '1 only at round I_max (scheduling.max_rounds), the '
+                          'last possible round, else 0. The simulator applies the device '
+                          'decision of the round whose UAV decision has final = 1, so a slot '
+                          'that the policy ends before I_max applies one with final = 0 (same '
+                          'in every row)')
+_UAV_FINAL = FieldSpec('final', '<u1', '1 on the round the simulator applies (the policy found '
+                       'the alternation converged, or round I_max), else 0 (same in every row)')
 
 #: /wpmec/decision/devices: one row per device.
 DEVICE_DECISION_FIELDS: tuple[FieldSpec, ...] = (
@@ -89,7 +97,7 @@ DEVICE_DECISION_FIELDS: tuple[FieldSpec, ...] = (
     FieldSpec('alpha', '<u1', '1 = type-1 (offloads in phase 1), 0 = type-2'),
     FieldSpec('tau', '<f8', 'phase-1 share of the slot, in [0, 1] (same in every row)'),
     _ROUND,
-    _FINAL,
+    _DEVICE_FINAL,
     FieldSpec('local', '<u1', '1 = devices also compute locally, 0 = offloading only (the OO '
                               'baseline) (same in every row)'),
     FieldSpec('starved', '<u4', 'devices no tau could satisfy this slot, a count (same in every row)'),
@@ -105,7 +113,7 @@ UAV_DECISION_FIELDS: tuple[FieldSpec, ...] = (
     FieldSpec('y', '<f8', 'waypoint q_u, m, frame map'),
     FieldSpec('z', '<f8', 'waypoint q_u, m, frame map'),
     _ROUND,
-    _FINAL,
+    _UAV_FINAL,
 )
 UAV_DECISION_DTYPE = schema_dtype(UAV_DECISION_FIELDS)
 
@@ -125,7 +133,8 @@ METRICS_FIELDS: tuple[tuple[str, str], ...] = (
     ('harvested_uavs', 'energy harvested by the UAVs this slot, J'),
     ('wasted_devices', 'harvested energy that did not fit the device batteries this slot, J'),
     ('uav_violations', 'UAVs asked to serve that could not pay for it: forced to charge, (10c) violated (count)'),
-    ('device_shortfalls', 'devices that ran a phase at a reduced fraction this slot (count)'),
+    ('device_shortfalls', 'devices that ran a phase at a reduced fraction this slot, short of '
+                          'energy by more than physics.SHORTFALL_TOLERANCE_J = 1e-9 J (count)'),
     ('n_starved', 'devices no tau could satisfy this slot (count)'),
     ('infeasible', '1 if the devices had no common feasible tau this slot, else 0'),
     ('tau', 'the applied tau, in [0, 1]'),
@@ -140,11 +149,15 @@ METRICS_FIELDS: tuple[tuple[str, str], ...] = (
     ('n_type1_uavs', 'UAVs serving this slot, after forced charging (count)'),
     ('n_type2_uavs', 'UAVs charging this slot (count)'),
     ('audit_error', 'relative error of the slot energy books (should be < 1e-9)'),
+    # appended (indices above unchanged): rounding kept apart from real shortfalls
+    ('device_shortfalls_rounding', 'devices short of energy in a phase by at most 1e-9 J only, '
+                                   'rounding of the scheduler\'s energy bound, not an empty '
+                                   'battery (count)'),
 )
 METRICS_LABELS: tuple[str, ...] = tuple(label for label, _ in METRICS_FIELDS)
 METRICS_INDEX: dict[str, int] = {label: i for i, label in enumerate(METRICS_LABELS)}
 #: Metrics that count things: non-negative integers.
 METRICS_COUNTS: frozenset[str] = frozenset(
-    ('slot', 'uav_violations', 'device_shortfalls', 'n_starved', 'infeasible',
+    ('slot', 'uav_violations', 'device_shortfalls', 'device_shortfalls_rounding', 'n_starved', 'infeasible',
      'deadline_misses', 'missed', 'rounds', 'n_type1_devices', 'n_type2_devices',
      'n_type1_uavs', 'n_type2_uavs'))

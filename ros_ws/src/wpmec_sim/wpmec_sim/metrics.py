@@ -13,7 +13,7 @@ from collections.abc import Iterable
 import numpy as np
 from wpmec_msgs_py.schema import METRICS_LABELS  # numpy-only: the one list of metric names
 
-from .physics import SlotRecord
+from .physics import SHORTFALL_TOLERANCE_J, SlotRecord
 
 # The metrics that come from the physics record; the others are the loop's (rounds, misses...).
 RECORD_KEYS = tuple(k for k in METRICS_LABELS if k in SlotRecord.__dataclass_fields__
@@ -39,7 +39,8 @@ def slot_metrics(record: SlotRecord, slot_length: float, env: int = 0, **extra) 
 
 
 _MEAN_KEYS = ("efficiency", "bits", "bits_local", "bits_offloaded", "energy", "energy_devices",
-              "energy_uavs", "uav_violations", "device_shortfalls", "tau", "audit_error")
+              "energy_uavs", "uav_violations", "device_shortfalls", "device_shortfalls_rounding", "tau",
+              "audit_error")
 # reported only when some slot has them (the loop's keys: the headless env has no misses)
 _OPTIONAL_KEYS = ("n_starved", "infeasible", "missed", "rounds", "theorem3_differs")
 
@@ -77,6 +78,8 @@ def summarize(slots: Iterable[dict]) -> dict:
         "energy_uavs_per_slot_j": float(col("energy_uavs").mean()),
         "uav_violations": int(col("uav_violations").sum()),
         "device_shortfalls": int(col("device_shortfalls").sum()),
+        # deficits within physics.SHORTFALL_TOLERANCE_J: rounding, apart from the shortfalls
+        "device_shortfalls_rounding": int(col("device_shortfalls_rounding").sum()),
         "mean_tau": float(col("tau").mean()),
         "max_audit_error": float(col("audit_error").max()),
     }
@@ -105,7 +108,9 @@ def format_summary(summary: dict, title: str = "") -> str:
         f"(devices {summary['energy_devices_per_slot_j']:.3f}, UAVs "
         f"{summary['energy_uavs_per_slot_j']:.3f})",
         f"  UAV energy violations      {summary['uav_violations']}",
-        f"  device phase shortfalls    {summary['device_shortfalls']}",
+        f"  device phase shortfalls    {summary['device_shortfalls']} (deficit > "
+        f"{SHORTFALL_TOLERANCE_J:g} J; rounding-level, not counted: "
+        f"{summary.get('device_shortfalls_rounding', 0)})",
     ]
     for key, label in (("n_starved_total", "starved device-slots"),
                        ("infeasible_total", "infeasible schedules"),
