@@ -1,4 +1,4 @@
-"""TEAM: independent DQN per UAV, reward = minus the UAV's own energy, minus the penalty.
+"""TEAM: independent DQN per UAV, reward = minus the UAV's own flight energy, minus the penalty.
 
 What it is (model.md section 8). Every UAV u has its own Q network Q_u(s_u, a) over the same 34
 actions as MURAL (beta x 17 moves), its own target network, its own Adam optimiser and its own
@@ -6,11 +6,15 @@ gradient clipping: no shared policy pi0 and no parameter sharing between UAVs (t
 separate ``nn.Module`` objects, not slices of one stacked tensor). The device side is MURAL's
 (alpha* threshold + exact tau*), as the table says.
 
-Reward of UAV u in slot t: ``- E_u^t / E_ref - lambda_u [ (10c) failed for u ]``, with E_u^t the
-energy UAV u's own decision consumes in the slot (flight T P_f(v) plus, when it effectively
-serves, the CPU energy T k_u f_u^3) and E_ref = T P_f(v*) + T k_u f_u^3, the energy of one
-serving loiter slot (about 6.6 J at the defaults), so that a slot's reward is of order one, like
-MURAL's, and lambda_u = 1 weighs about one serving slot. Per slot, as MURAL's (model.md 7).
+Reward of UAV u in slot t: ``- T P_f(v_u^t) / E_ref - lambda_u [ (10c) failed for u ]``: TEAM
+minimises the UAVs' energy by charging scheduling and trajectory design. T P_f(v_u^t) is the
+flight energy of UAV u's own move (7), v_u^t = max(displacement / T, v*) (a fixed wing loiters at
+v*), and E_ref = T P_f(v*), the flight energy of a loiter slot (5 J at the defaults), so a loiter
+costs exactly one reward unit and lambda_u = 1 weighs one loiter slot. Serving costs nothing in
+this reward (its CPU energy is not counted), so charging (beta = 0) pays only by keeping the
+battery above what serving needs: the penalty is what makes TEAM charge. Per slot, as MURAL's
+(model.md 7). An earlier version counted the whole UAV energy (flight + computing); its exact
+optimum was never to serve (model.md section 8 explains why that was a straw man).
 
 Learning: standard DQN (Mnih et al. 2015) on the distral pipeline: replay of joint transitions
 (``distral/replay.py``, each UAV learns only from its own column), Q-learning targets
@@ -32,6 +36,7 @@ from __future__ import annotations
 
 import copy
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -55,30 +60,55 @@ def mlp(n_in: int, hidden: int, layers: int, n_out: int = NUM_ACTIONS) -> nn.Seq
     return nn.Sequential(*blocks)
 
 
-def energy_reference(cfg) -> float:
-    """E_ref: the energy of one serving loiter slot, T P_f(v*) + T k_u f_u^3 (J)."""
+def flight_energy_reference(cfg) -> float:
+    """E_ref: the flight energy of one loiter slot, T P_f(v*) (J)."""
     k = _derived(cfg)
-    return float(k.slot_length * flight_power(k.loiter_speed, cfg) + k.uav_cpu_energy)
+    return float(k.slot_length * flight_power(k.loiter_speed, cfg))
 
 
-def uav_energy(env) -> "np.ndarray":
-    """(N, U) J each UAV's decision consumed in the last slot: flight + effective serving CPU."""
-    k = _derived(env.config)
-    return k.slot_length * env.last_plan.flight_power + env.last_record.beta * k.uav_cpu_energy
+def uav_flight_energy(env) -> np.ndarray:
+    """(N, U) J: T P_f(v) of each UAV's flight in the last slot (charging or serving alike)."""
+    return _derived(env.config).slot_length * env.last_plan.flight_power
 
 
 def team_rewards(env, rewards, cfg):
-    """(N, U): - E_u / E_ref - lambda_u on a violation of UAV u's (10c)."""
-    rec = env.last_record
-    return (-uav_energy(env) / energy_reference(cfg)
-            - cfg.reward.violation_penalty * rec.uav_violation)
+    """(N, U): - T P_f(v_u) / E_ref - lambda_u on a violation of UAV u's (10c)."""
+    return (-uav_flight_energy(env) / flight_energy_reference(cfg)
+            - cfg.reward.violation_penalty * env.last_record.uav_violation)
+
+
+def slot_flight_energy(slot: dict, cfg) -> float:
+    """The UAVs' total flight energy sum_u T P_f(v_u) (J) from one slot's metrics.
+
+    The metrics carry the energy the UAVs paid (``energy_uavs``: flight, plus T k_u f_u^3 for each
+    effectively serving UAV, ``n_type1_uavs``) and the flight energy charging UAVs could not pay
+    (``uav_unpaid``; a serving UAV always pays in full, else it is forced to charge). So the
+    flight energy is paid - serving CPU + unpaid, exactly what ``uav_flight_energy`` sums.
+    """
+    cpu = float(_derived(cfg).uav_cpu_energy)
+    return slot["energy_uavs"] - slot["n_type1_uavs"] * cpu + slot["uav_unpaid"]
 
 
 def team_validation_reward(slot: dict, cfg) -> float:
-    """The mean over UAVs of TEAM's reward, from one slot's metrics (energy_uavs is the sum)."""
+    """The mean over UAVs of TEAM's reward, from one slot's metrics."""
     u = cfg.world.num_uavs
-    return (-slot["energy_uavs"] / (u * energy_reference(cfg))
+    return (-slot_flight_energy(slot, cfg) / (u * flight_energy_reference(cfg))
             - cfg.reward.violation_penalty * slot["uav_violations"] / u)
+
+
+def make_agent(num_uavs: int, hp: DistralConfig) -> "TeamAgent":
+    return TeamAgent(num_uavs, hp)
+
+
+def training_device_side(hp: DistralConfig) -> str:
+    """TEAM trains on MURAL's device side (hyperparameter ``device_side``: mural or fallback)."""
+    return hp.device_side
+
+
+# The names the shared training loop takes from a trainable algorithm's module (the list is in
+# distral/learned.py); the team_* names are the same functions.
+slot_rewards = team_rewards
+validation_reward = team_validation_reward
 
 
 class TeamAgent(nn.Module):
