@@ -1,5 +1,5 @@
 # syntax=docker/dockerfile:1
-# wpmec on the official ROS 2 Jazzy image: the three ament_python packages built with colcon,
+# wpmec on the official ROS 2 Jazzy image: the four ament_python packages built with colcon,
 # run with `ros2 run` / `ros2 launch` as on any full ROS 2 install.
 #
 # Build from the repository root (the build context; docker/Dockerfile.dockerignore keeps .venv,
@@ -22,6 +22,7 @@ ENV DEBIAN_FRONTEND=noninteractive \
 COPY ros_ws/src/wpmec_msgs_py/package.xml /ws/src/wpmec_msgs_py/package.xml
 COPY ros_ws/src/wpmec_sim/package.xml /ws/src/wpmec_sim/package.xml
 COPY ros_ws/src/wpmec_scheduler/package.xml /ws/src/wpmec_scheduler/package.xml
+COPY ros_ws/src/wpmec_bringup/package.xml /ws/src/wpmec_bringup/package.xml
 RUN apt-get update \
  && apt-get install -y --no-install-recommends python3-pip python3-venv \
  && rosdep update --rosdistro "$ROS_DISTRO" \
@@ -51,9 +52,9 @@ RUN source "/opt/ros/$ROS_DISTRO/setup.bash" \
  && rm -rf build log \
  && source install/setup.bash \
  && python3 -c "import wpmec_sim.simulator_node, wpmec_scheduler.device_scheduler_node, \
-wpmec_scheduler.policy_node, wpmec_scheduler.introspect; print('wpmec: imports ok')"
+wpmec_scheduler.policy_node, wpmec_bringup.introspect; print('wpmec: imports ok')"
 
 COPY docker/entrypoint.sh /entrypoint.sh
 RUN chmod 755 /entrypoint.sh
 ENTRYPOINT ["/entrypoint.sh"]
-CMD ["ros2", "launch", "wpmec_scheduler", "wpmec.launch.py"]
+CMD ["ros2", "launch", "wpmec_bringup", "wpmec.launch.py"]

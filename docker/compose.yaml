@@ -1,4 +1,4 @@
-# The wpmec node graph as containers: one service per node of wpmec_scheduler.graph.NODES, plus
+# The wpmec node graph as containers: one service per node of wpmec_bringup.graph.NODES, plus
 # the recorder, all from the image of docker/Dockerfile, on one ROS_DOMAIN_ID.
 #
 #   docker compose -f docker/compose.yaml up --build        # from the repository root

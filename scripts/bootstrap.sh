@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Create .venv with pinned dependencies and the three packages (editable). Idempotent: when the
+# Create .venv with pinned dependencies and the four packages (editable). Idempotent: when the
 # pins and package metadata have not changed since the last successful run it returns at once.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -15,10 +15,10 @@ fi
 echo "bootstrap: creating $VENV and installing pinned dependencies (about 2 minutes the first time)"
 [ -x "$VENV/bin/python" ] || "$PY" -m venv "$VENV"
 "$VENV/bin/python" -m pip install -q --disable-pip-version-check -r requirements.txt
-for pkg in wpmec_msgs_py wpmec_sim wpmec_scheduler; do
+for pkg in wpmec_msgs_py wpmec_sim wpmec_scheduler wpmec_bringup; do
   "$VENV/bin/python" -m pip install -q --disable-pip-version-check --no-deps -e "ros_ws/src/$pkg"
 done
-"$VENV/bin/python" -c "import rclpy, torch, numpy, mcap, wpmec_sim, wpmec_scheduler, wpmec_msgs_py" \
+"$VENV/bin/python" -c "import rclpy, torch, numpy, mcap, wpmec_sim, wpmec_scheduler, wpmec_msgs_py, wpmec_bringup" \
   || { echo "bootstrap: import check failed" >&2; exit 1; }
 echo "$want" > "$STAMP"
 echo "bootstrap: ready ($VENV)"

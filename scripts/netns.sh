@@ -30,7 +30,7 @@
 # common to all namespaces of one kernel and Fast DDS's default transports open shared-memory
 # segments there; 2.14 still sends over UDP only because the host id it hashes from the host name
 # and the IPv4 addresses differs between the namespaces. UDPv4 alone does not depend on that.
-# Example (what tests/integration/test_netns.py does through wpmec_scheduler.graph.Graph;
+# Example (what tests/integration/test_netns.py does through wpmec_bringup.graph.Graph;
 # P.yaml: a params file such as runs/<name>/params.yaml of a `wpmec run`):
 #
 #   scripts/netns.sh --prefix demo up

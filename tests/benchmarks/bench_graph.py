@@ -20,7 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from wpmec_scheduler.graph import Graph, RunOptions
+from wpmec_bringup.graph import Graph, RunOptions
 from wpmec_sim.config import make_config
 
 HOPS = 5  # greedy converges at round 2: state, devices r1, uavs r1, devices r2, uavs r2

@@ -81,7 +81,7 @@ def child_graph(m: int, u: int, slots: int, record: bool, domain: int, viz: bool
     from rclpy.executors import SingleThreadedExecutor
     from wpmec_msgs_py import sizes
     from wpmec_msgs_py import topics as T
-    from wpmec_scheduler.graph import Graph, RunOptions
+    from wpmec_bringup.graph import Graph, RunOptions
     cfg = _cfg(m, u)
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")

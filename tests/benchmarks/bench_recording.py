@@ -30,8 +30,8 @@ import time
 from pathlib import Path
 
 from wpmec_msgs_py import topics as T
-from wpmec_scheduler.bag_cli import PlayOptions, play_bag
-from wpmec_scheduler.graph import Graph, RunOptions
+from wpmec_bringup.bag import PlayOptions, play_bag
+from wpmec_bringup.graph import Graph, RunOptions
 from wpmec_sim.bag import open_bag
 from wpmec_sim.config import make_config
 

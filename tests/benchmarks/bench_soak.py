@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from wpmec_scheduler.graph import Graph, RunOptions, free_domain_id
+from wpmec_bringup.graph import Graph, RunOptions, free_domain_id
 from wpmec_sim.config import make_config
 
 

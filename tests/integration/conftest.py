@@ -8,7 +8,7 @@ import os
 
 import pytest
 
-from wpmec_scheduler.graph import Graph, RunOptions
+from wpmec_bringup.graph import Graph, RunOptions
 from wpmec_sim.config import make_config
 
 _counter = itertools.count()

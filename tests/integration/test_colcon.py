@@ -1,4 +1,4 @@
-"""colcon build of the three packages, and the node graph run from install/ as `ros2 run` runs it.
+"""colcon build of the four packages, and the node graph run from install/ as `ros2 run` runs it.
 
 The workspace is copied without build products (a clean tree) and built against this venv into a
 temporary directory. The installed executables (install/<pkg>/lib/<pkg>/<exe>, what `ros2 run
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from wpmec_scheduler.graph import NODES, RECORDER, graph_environment
+from wpmec_bringup.graph import NODES, RECORDER, graph_environment
 from wpmec_sim.config import make_config, to_dict
 from wpmec_sim.metrics import WALL_TIME_KEYS
 
@@ -32,7 +32,7 @@ RECORDER_SOURCE = SRC / RECORDER.package / (RECORDER.module.replace(".", "/") + 
 #: module files a process imported, as PYTHONVERBOSE=1 reports them: "# code object from
 #: <file.py or 'file.pyc'>" and "# <file.pyc> matches <file.py>"
 IMPORTED = re.compile(r"^# (?:code object from '?|\S+ matches )(\S+?/(?:wpmec_msgs_py|wpmec_sim|"
-                      r"wpmec_scheduler)/\S+?\.pyc?)'?$", re.M)
+                      r"wpmec_scheduler|wpmec_bringup)/\S+?\.pyc?)'?$", re.M)
 
 
 def exe(spec, install: Path) -> Path:
@@ -88,14 +88,14 @@ def test_colcon_install_layout(colcon):
         # the venv's interpreter: a ros2 run of it gets rclpy, torch, mcap from the venv
         assert Path(shebang[2:]).parent == VENV_BIN, shebang
         assert Path(shebang[2:]).name.startswith("python")
-    for pkg in ("wpmec_msgs_py", "wpmec_sim", "wpmec_scheduler"):
+    for pkg in ("wpmec_msgs_py", "wpmec_sim", "wpmec_scheduler", "wpmec_bringup"):
         share = install / pkg / "share"
         assert (share / "ament_index" / "resource_index" / "packages" / pkg).is_file()
         assert (share / pkg / "package.xml").read_text() == (SRC / pkg / "package.xml").read_text()
         for cfg in (SRC / pkg / "config").glob("*.yaml"):
             assert (share / pkg / "config" / cfg.name).read_text() == cfg.read_text()
         assert (install / pkg / "lib" / pyver / "site-packages" / pkg / "__init__.py").is_file()
-    assert (install / "wpmec_scheduler" / "share" / "wpmec_scheduler" / "launch" /
+    assert (install / "wpmec_bringup" / "share" / "wpmec_bringup" / "launch" /
             "wpmec.launch.py").is_file()
     sourced = colcon["sourced"]
     assert str(install / "wpmec_sim") in sourced["AMENT_PREFIX_PATH"].split(os.pathsep)

@@ -8,7 +8,7 @@ from wpmec_scheduler.algorithms import algorithm_names
 
 def test_experiments_quick_writes_csv_plots_and_table(tmp_path):
     out = tmp_path / "exp"
-    res = subprocess.run([sys.executable, "-m", "wpmec_scheduler.cli", "experiments", "--quick",
+    res = subprocess.run([sys.executable, "-m", "wpmec_bringup.cli", "experiments", "--quick",
                           "--out", str(out), "--timing-slots", "5"],
                          capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
@@ -27,7 +27,7 @@ def test_experiments_quick_writes_csv_plots_and_table(tmp_path):
     readme.write_text("intro\n<!-- results:begin -->\nstale\n<!-- results:end -->\nrest\n")
     # 4 distinct scenarios (the default point is shared by the three sweeps) x 2 seeds
     assert len(cached) == 4 * 2 * len(algorithm_names())
-    res2 = subprocess.run([sys.executable, "-m", "wpmec_scheduler.cli", "experiments", "--quick",
+    res2 = subprocess.run([sys.executable, "-m", "wpmec_bringup.cli", "experiments", "--quick",
                            "--out", str(out), "--timing-slots", "5", "--readme", str(readme)],
                           capture_output=True, text=True, timeout=600)
     assert res2.returncode == 0
@@ -39,7 +39,7 @@ def test_experiments_quick_writes_csv_plots_and_table(tmp_path):
 
 
 def test_experiments_refuses_unknown_algorithm(tmp_path):
-    res = subprocess.run([sys.executable, "-m", "wpmec_scheduler.cli", "experiments", "--quick",
+    res = subprocess.run([sys.executable, "-m", "wpmec_bringup.cli", "experiments", "--quick",
                           "--algorithms", "nope", "--out", str(tmp_path)],
                          capture_output=True, text=True, timeout=60)
     assert res.returncode == 2 and "unknown algorithm 'nope'" in res.stderr

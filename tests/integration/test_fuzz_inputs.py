@@ -40,7 +40,7 @@ from wpmec_msgs_py import topics as T
 from wpmec_msgs_py.contract import ContractError, MetricsMsg
 from wpmec_msgs_py.tables import stamp_to_slot
 from wpmec_scheduler.algorithms import make_algorithm
-from wpmec_scheduler.graph import Graph, RunOptions
+from wpmec_bringup.graph import Graph, RunOptions
 from wpmec_scheduler.rollout import run_headless
 from wpmec_sim.config import make_config
 from wpmec_sim.metrics import WALL_TIME_KEYS

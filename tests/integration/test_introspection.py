@@ -19,9 +19,9 @@ import yaml
 from wpmec_msgs_py import topics as T
 from wpmec_msgs_py.contract import StateMsg
 from wpmec_msgs_py.schema import DEVICE_DECISION_FIELDS, METRICS_LABELS, STATE_FIELDS
-from wpmec_scheduler import introspect as I
-from wpmec_scheduler.cli import build_parser, main as wpmec
-from wpmec_scheduler.graph import NODES, Graph, RunOptions, graph_environment
+from wpmec_bringup import introspect as I
+from wpmec_bringup.cli import build_parser, main as wpmec
+from wpmec_bringup.graph import NODES, Graph, RunOptions, graph_environment
 from wpmec_sim.config import make_config
 from wpmec_sim.messages import state_to_msg
 
@@ -44,7 +44,7 @@ def graph(tmp_path_factory):
         mp.setenv("ROS_DOMAIN_ID", str(domain))
         mp.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         echo = subprocess.Popen(
-            [sys.executable, "-m", "wpmec_scheduler.cli", "topic", "echo", T.STATE,
+            [sys.executable, "-m", "wpmec_bringup.cli", "topic", "echo", T.STATE,
              T.topic(T.STATE).type_name, "--qos-reliability", "reliable",  # subscribe at once
              "--once", "--csv", "--timeout", "90", *FAST], env=graph_environment(domain),
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -334,7 +334,7 @@ def test_bw_is_rate_times_message_size(graph):
 def test_node_list_from_a_fresh_process(graph):
     """The real command, discovering the graph from scratch (a new participant: up to 2.5 s on a
     loaded machine, hence a --spin-time above the default)."""
-    out = subprocess.run([sys.executable, "-m", "wpmec_scheduler.cli", "node", "list",
+    out = subprocess.run([sys.executable, "-m", "wpmec_bringup.cli", "node", "list",
                           "--spin-time", "5"],
                          env=graph_environment(graph.domain_id), capture_output=True, text=True,
                          timeout=60)

@@ -25,7 +25,7 @@ import pytest
 
 from wpmec_msgs_py import topics as T
 from wpmec_msgs_py.schema import DEVICE_DECISION_DTYPE, STATE_DTYPE, UAV_DECISION_DTYPE
-from wpmec_scheduler.graph import NODES
+from wpmec_bringup.graph import NODES
 from wpmec_sim.config import make_config
 
 from graph_helpers import assert_matches_headless, graph_summary, wait_for

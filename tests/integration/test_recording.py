@@ -25,9 +25,10 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader as RosbagsReader
 
 from wpmec_msgs_py import topics as T
-from wpmec_scheduler import bag_cli
-from wpmec_scheduler.cli import main as wpmec_main
-from wpmec_scheduler.graph import Graph, RunOptions
+from wpmec_bringup import bag as bag_tools
+from wpmec_bringup.cli import bag as bag_command
+from wpmec_bringup.cli import main as wpmec_main
+from wpmec_bringup.graph import Graph, RunOptions
 from wpmec_sim.bag import open_bag
 from wpmec_sim.config import make_config
 
@@ -185,7 +186,7 @@ def test_replay_into_a_second_recorder_is_byte_for_byte(recorded, tmp_path, monk
     opt = RunOptions(record=True, bag_dir=str(tmp_path / "copy"))
     with Graph(CFG, opt, tmp_path, domain) as g:
         g.start(["recorder"])
-        stats = bag_cli.play_bag(recorded["bag"], bag_cli.PlayOptions(
+        stats = bag_tools.play_bag(recorded["bag"], bag_tools.PlayOptions(
             rate=0.0, wait={"*": 1}, domain_id=domain))
         g.kill("recorder", signal.SIGINT)
         assert g.procs["recorder"].returncode == 0, g.log_tail("recorder")
@@ -195,10 +196,10 @@ def test_replay_into_a_second_recorder_is_byte_for_byte(recorded, tmp_path, monk
 
 def test_whatif_with_the_same_algorithm_reproduces_every_decision(recorded, tmp_path, monkeypatch):
     monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id()))
-    a, b, stats = bag_cli.whatif(recorded["bag"], tmp_path / "wi")     # the bag's algorithm
+    a, b, stats = bag_tools.whatif(recorded["bag"], tmp_path / "wi")     # the bag's algorithm
     assert stats.slots == SLOTS and stats.missed == 0
     assert b.algorithm == "random"
-    rows, summary = bag_cli.compare_runs(a, b)
+    rows, summary = bag_tools.compare_runs(a, b)
     assert summary["same_decisions"] == SLOTS and summary["missing_b"] == 0
     assert summary["mean_efficiency_b_mbit_per_j"] == summary["mean_efficiency_a_mbit_per_j"]
     # Not just the final ones: every round of every slot, byte for byte.
@@ -263,7 +264,7 @@ def test_sigkilled_recorder_is_recovered(start_graph, tmp_path, capsys):
     code, out, _ = cli("info", bag_dir, capsys=capsys)
     assert code == 0 and "algorithm    greedy" in out
     # Everything up to the last completed chunk: per topic, slots 0, 1, 2, ... with no hole.
-    run = bag_cli.load_run(bag_dir)
+    run = bag_tools.load_run(bag_dir)
     assert run.slots == list(range(len(run.slots))) and 0 < len(run.slots) < 40
     assert sorted(run.states) == list(range(len(run.states)))
     with RosbagsReader(bag_dir) as r:
@@ -314,7 +315,7 @@ def test_corrupt_truncated_and_foreign_bags_give_one_line_errors(recorded, tmp_p
             assert code == 2, (argv, out, err)
             assert len(err.strip().splitlines()) == 1 and words in err, (argv, err)
     # The real command: exit status 2, one line, no traceback.
-    p = subprocess.run([sys.executable, "-m", "wpmec_scheduler.cli", "bag", "info", str(flipped)],
+    p = subprocess.run([sys.executable, "-m", "wpmec_bringup.cli", "bag", "info", str(flipped)],
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and "Traceback" not in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1 and "damaged" in p.stderr

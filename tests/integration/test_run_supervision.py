@@ -50,7 +50,7 @@ def test_wpmec_run_restarts_every_killed_node(tmp_path, ros_domain):
     slots = 240
     run_dir = (tmp_path / "runs" / "supervised").resolve()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "wpmec_scheduler.cli", "run", "--algorithm", "greedy",
+        [sys.executable, "-m", "wpmec_bringup.cli", "run", "--algorithm", "greedy",
          "--devices", "15", "--slots", str(slots), "--rate", "20", "--name", "supervised"],
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         env={**os.environ, "ROS_DOMAIN_ID": str(ros_domain)})

@@ -14,9 +14,11 @@ from wpmec_scheduler.baselines.team import TeamAgent, make_learner
 from wpmec_scheduler.device_scheduling import schedule_devices
 from wpmec_scheduler.device_side import make_device_scheduler
 from wpmec_scheduler.distral.config import DistralConfig
-from wpmec_scheduler.distral.model_io import ModelError, load_model
+from wpmec_scheduler.algorithms import load_model
+from wpmec_scheduler.models import ModelError
 from wpmec_scheduler.distral.observation import observation_size
-from wpmec_scheduler.distral.train import train, weights_digest
+from wpmec_scheduler.learning.card import weights_digest
+from wpmec_scheduler.learning.train import train
 from wpmec_sim.config import WpmecConfig, make_config
 from wpmec_sim.env import WpmecEnv
 
@@ -60,7 +62,7 @@ def test_committed_default_models_give_valid_decisions(name):
 
 @pytest.mark.parametrize("name, cls", [("team", TeamAgent), ("scr", ScrAgent)])
 def test_committed_models_load_as_their_algorithm_only(name, cls):
-    from wpmec_scheduler.algorithms import REPO_MODELS
+    from wpmec_scheduler.models import REPO_MODELS
     d = REPO_MODELS / f"{name}-default"
     agent, hp, card = load_model(d, WpmecConfig(), name)
     assert isinstance(agent, cls) and card["algorithm"] == name and hp == DistralConfig()

@@ -6,9 +6,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wpmec_scheduler.algorithms import default_model_dir, make_algorithm
+from wpmec_scheduler.algorithms import make_algorithm
+from wpmec_scheduler.models import default_model_dir
 from wpmec_scheduler.distral.model_io import load_model, read_card
-from wpmec_scheduler.distral.train import weights_digest
+from wpmec_scheduler.learning.card import weights_digest
 from wpmec_scheduler.rollout import run_headless
 from wpmec_sim.config import make_config, to_dict
 from wpmec_sim.metrics import summarize

@@ -8,10 +8,11 @@ import pytest
 import torch
 
 from wpmec_scheduler.algorithms import make_algorithm
-from wpmec_scheduler.cli import main
+from wpmec_bringup.cli import main
 from wpmec_scheduler.distral.config import DistralConfig
 from wpmec_scheduler.distral.model_io import load_model
-from wpmec_scheduler.distral.train import convergence, train, training_seeds, weights_digest
+from wpmec_scheduler.learning.card import convergence, weights_digest
+from wpmec_scheduler.learning.train import train, training_seeds
 from wpmec_scheduler.rollout import run_headless
 from wpmec_sim.config import ConfigError, describe, make_config, validate
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from wpmec_scheduler.graph import NODES, RECORDER, RunOptions, node_parameters
+from wpmec_bringup.graph import NODES, RECORDER, RunOptions, node_parameters
 from wpmec_sim.config import make_config
 
 ROOT = Path(__file__).resolve().parents[2]

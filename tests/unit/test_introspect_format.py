@@ -8,8 +8,8 @@ from sensor_msgs.msg import CameraInfo, PointCloud2, PointField
 from std_msgs.msg import ByteMultiArray, Float64MultiArray, Header, MultiArrayDimension, String
 from visualization_msgs.msg import Marker, MarkerArray
 
-from wpmec_scheduler import introspect as I
-from wpmec_scheduler.cli import build_parser
+from wpmec_bringup import introspect as I
+from wpmec_bringup.cli import build_parser
 
 F = PointField
 

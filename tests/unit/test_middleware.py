@@ -2,7 +2,7 @@
 import xml.etree.ElementTree as ET
 
 from wpmec_msgs_py.middleware import FASTDDS_PROFILE, PROFILE_VARIABLES, middleware_environment
-from wpmec_scheduler.graph import graph_environment
+from wpmec_bringup.graph import graph_environment
 
 NS = {"f": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
 

@@ -22,8 +22,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 SRC = ROOT / "ros_ws" / "src"
-PACKAGES = ("wpmec_msgs_py", "wpmec_sim", "wpmec_scheduler")
-LAUNCH_FILE = SRC / "wpmec_scheduler" / "launch" / "wpmec.launch.py"
+PACKAGES = ("wpmec_msgs_py", "wpmec_sim", "wpmec_scheduler", "wpmec_bringup")
+LAUNCH_FILE = SRC / "wpmec_bringup" / "launch" / "wpmec.launch.py"
 
 #: top-level Python module -> rosdep key (modules named like their ROS package map to themselves)
 ROSDEP_KEYS = {
@@ -41,6 +41,8 @@ PIP_NAMES = {
     "zstandard": "zstandard",
     "lz4": "lz4",
     "rosbags": "rosbags",
+    "gymnasium": "gymnasium",
+    "pettingzoo": "pettingzoo",
 }
 
 
@@ -140,7 +142,7 @@ def console_scripts(pkg: str) -> dict[str, str]:
 
 
 def test_every_node_has_an_installed_executable():
-    from wpmec_scheduler.graph import NODES, RECORDER
+    from wpmec_bringup.graph import NODES, RECORDER
     for spec in (*NODES, RECORDER):
         scripts = console_scripts(spec.package)
         assert scripts.get(spec.executable) == f"{spec.module}:main", (spec, scripts)
@@ -163,7 +165,7 @@ def test_setup_cfg_installs_scripts_where_ros2_run_looks(pkg):
 
 PARAMS_HEADER = """\
 # Parameters of the {node} node: what `wpmec run` gives it by default ({origin}).
-# Generated from wpmec_scheduler.graph.node_parameters(); do not edit by hand. Regenerate with
+# Generated from wpmec_bringup.graph.node_parameters(); do not edit by hand. Regenerate with
 #   .venv/bin/python tests/unit/test_package_files.py --write-params
 # Use (after `colcon build` and `source install/setup.bash`):
 #   ros2 run {package} {executable} --ros-args --params-file \\
@@ -179,7 +181,7 @@ def expected_params_files() -> dict[Path, str]:
     import io
 
     import yaml
-    from wpmec_scheduler.graph import NODES, RECORDER, RunOptions, node_parameters
+    from wpmec_bringup.graph import NODES, RECORDER, RunOptions, node_parameters
     from wpmec_sim.config import make_config
     from wpmec_sim.ros_params import node_params_yaml, nest
 
@@ -252,7 +254,7 @@ def test_launch_file_imports_launch_only_inside_functions():
 
 @pytest.mark.parametrize("record", [False, True])
 def test_launch_nodes_are_graph_nodes_with_node_parameters(tmp_path, record):
-    from wpmec_scheduler.graph import RunOptions, node_parameters, nodes_for
+    from wpmec_bringup.graph import RunOptions, node_parameters, nodes_for
     from wpmec_sim.config import make_config
     mod = load_launch_module()
     args = dict(mod.DEFAULTS, run_dir=str(tmp_path), record=str(record).lower(),
@@ -296,7 +298,7 @@ def _stub_launch_modules(monkeypatch):
 
 
 def test_launch_defaults_are_wpmec_run_defaults():
-    from wpmec_scheduler.cli import build_parser
+    from wpmec_bringup.cli import build_parser
     mod = load_launch_module()
     run = build_parser().parse_args(["run"])
     cfg, opt, _ = mod.run_options(dict(mod.DEFAULTS, run_dir="runs/x"))
@@ -309,7 +311,7 @@ def test_launch_defaults_are_wpmec_run_defaults():
 
 
 def test_generate_launch_description_with_stub_launch(monkeypatch, tmp_path):
-    from wpmec_scheduler.graph import RunOptions, nodes_for
+    from wpmec_bringup.graph import RunOptions, nodes_for
     made = _stub_launch_modules(monkeypatch)
     mod = load_launch_module()
     ld = mod.generate_launch_description()

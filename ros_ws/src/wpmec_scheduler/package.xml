@@ -3,7 +3,7 @@
 <package format="3">
   <name>wpmec_scheduler</name>
   <version>0.1.0</version>
-  <description>WPMEC schedulers: MURAL device scheduling (alpha*, tau*), Distral multi-task soft Q-learning, baselines, training, experiments, the device-scheduler and policy nodes and the wpmec command.</description>
+  <description>WPMEC schedulers: MURAL device scheduling (alpha*, tau*), Distral multi-task soft Q-learning, baselines, training, and the device-scheduler and policy nodes.</description>
   <maintainer email="dev@wpmec.invalid">wpmec developers</maintainer>
   <license>Apache-2.0</license>
 
@@ -13,9 +13,6 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
-  <!-- launch/wpmec.launch.py (ros2 launch, full ROS 2 installs only) -->
-  <exec_depend>launch</exec_depend>
-  <exec_depend>launch_ros</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>

@@ -12,19 +12,17 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
-        ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='wpmec developers',
     maintainer_email='dev@wpmec.invalid',
-    description='WPMEC schedulers: MURAL device scheduling (alpha*, tau*), Distral multi-task soft Q-learning, baselines, training, experiments, the device-scheduler and policy nodes and the wpmec command.',
+    description='WPMEC schedulers: MURAL device scheduling (alpha*, tau*), Distral multi-task soft Q-learning, baselines, training, and the device-scheduler and policy nodes.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
             'device_scheduler = wpmec_scheduler.device_scheduler_node:main',
-            'policy = wpmec_scheduler.policy_node:main',
-            'wpmec = wpmec_scheduler.cli:main'
+            'policy = wpmec_scheduler.policy_node:main'
         ],
     },
 )

@@ -136,6 +136,13 @@ def slot_to_stamp(slot: int, T: float) -> Time:
     return Time(sec=sec, nanosec=nanosec)
 
 
+def nearest_slot(ns: int, T: float) -> int:
+    """The slot nearest to simulation time ``ns`` (nanoseconds): round(ns / T), half up, exactly
+    (integer nanoseconds, no float rounding)."""
+    Tn = period_ns(T)
+    return (2 * ns + Tn) // (2 * Tn)
+
+
 def stamp_to_slot(stamp: Time, T: float) -> int:
     """The slot whose simulation time is ``stamp``: round(stamp / T). Refuses a stamp more than
     1e-6 s off the slot grid, a negative one, or one with nanosec >= 1e9."""
@@ -146,7 +153,7 @@ def stamp_to_slot(stamp: Time, T: float) -> int:
     ns = sec * _NS + nanosec
     if ns < 0:
         raise ContractError('header.stamp', 'negative', f'stamp {sec}.{nanosec:09d} is before 0')
-    slot = (2 * ns + Tn) // (2 * Tn)  # round half up, exactly
+    slot = nearest_slot(ns, T)
     off = ns - slot * Tn
     if abs(off) > STAMP_TOLERANCE_NS:
         raise ContractError('header.stamp', 'off_grid',

@@ -106,12 +106,28 @@ def _live(depth: int) -> QoSProfile:
 
 @lru_cache(maxsize=None)
 def message_class(type_name: str) -> type:
-    """The Python class of 'pkg/msg/Type', imported on first use."""
+    """The Python class of a message type name, imported on first use: 'pkg/msg/Type',
+    'pkg/Type', service and action message types ('pkg/srv/Name_Event',
+    'pkg/action/Name_FeedbackMessage', ...) included. ValueError names what is wrong."""
+    parts = type_name.split('/')
+    if len(parts) == 2:
+        parts = [parts[0], 'msg', parts[1]]
+    if len(parts) != 3 or not all(parts):
+        raise ValueError(f'the message type {type_name!r} is invalid (expected pkg/msg/Type)')
+    pkg, kind, name = parts
     try:
-        pkg, kind, name = type_name.split('/')
-    except ValueError:
-        raise ValueError(f'type name must look like pkg/msg/Type, got {type_name!r}') from None
-    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+        module = importlib.import_module(f'{pkg}.{kind}')
+    except ImportError as exc:
+        raise ValueError(f'cannot load message type {type_name!r}: {exc} (is its package '
+                         'installed and sourced here?)') from None
+    cls = getattr(module, name, None)
+    if cls is None and '_' in name:  # 'Fibonacci_FeedbackMessage' -> Fibonacci.Impl.FeedbackMessage
+        base, _, member = name.rpartition('_')
+        owner = getattr(module, base, None)
+        cls = getattr(owner, member, None) or getattr(getattr(owner, 'Impl', None), member, None)
+    if cls is None or not hasattr(cls, 'get_fields_and_field_types'):
+        raise ValueError(f'cannot load message type {type_name!r}: no {name} in {pkg}.{kind}')
+    return cls
 
 
 @dataclass(frozen=True)

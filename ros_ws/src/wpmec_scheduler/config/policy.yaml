@@ -1,5 +1,5 @@
 # Parameters of the policy node: what `wpmec run` gives it by default (no recording).
-# Generated from wpmec_scheduler.graph.node_parameters(); do not edit by hand. Regenerate with
+# Generated from wpmec_bringup.graph.node_parameters(); do not edit by hand. Regenerate with
 #   .venv/bin/python tests/unit/test_package_files.py --write-params
 # Use (after `colcon build` and `source install/setup.bash`):
 #   ros2 run wpmec_scheduler policy --ros-args --params-file \

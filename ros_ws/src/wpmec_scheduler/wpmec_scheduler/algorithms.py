@@ -1,91 +1,115 @@
-"""The algorithms of model.md section 8 by name: a UAV policy and a device side each.
+"""Every algorithm of model.md section 8, stated once: one ``AlgorithmSpec`` per name.
 
-``make_algorithm(name, cfg, model_dir=None)`` returns (policy, device_scheduler). Learned
-algorithms load their model directory (committed under models/ by default).
+An algorithm is a UAV side and a device side. A UAV side is either a plain policy class (greedy,
+random, and the two reference policies lookahead and rotation) or a learned one: a module that
+supplies the networks, the learner and the reward to the shared training loop
+(``learning/train.py``) and whose trained weights live in ``models/<model>-default`` /
+``models/<model>-u<U>``. NSD and OO run MURAL's trained UAV policy with other device sides.
+
+Adding an algorithm is one entry here plus its own module. The learned modules import torch, so
+they are named by module path and imported when used (``AlgorithmSpec.learned_module``): this
+table, ``wpmec --help`` and the torch-free algorithms do not load torch.
 """
 from __future__ import annotations
 
+import importlib
+from dataclasses import dataclass
 from pathlib import Path
+from types import ModuleType
 
 from wpmec_sim.config import WpmecConfig
 
 from .baselines.greedy import GreedyPolicy
+from .baselines.lookahead import LookaheadPolicy
 from .baselines.random_policy import RandomPolicy
+from .baselines.rotation import RotationPolicy
 from .device_side import make_device_scheduler
-
-# name -> (device side, default model directory name or None)
-ALGORITHMS = {
-    "greedy": ("mural", None),
-    "random": ("mural", None),
-    # MURAL's trained UAV policy (distral/) with three device sides (model.md section 8)
-    "mural": ("mural", "mural-default"),
-    "nsd": ("nsd", "mural-default"),
-    "oo": ("oo", "mural-default"),
-    # the learned baselines (baselines/team.py, baselines/scr.py), one model per U like MURAL
-    "team": ("mural", "team-default"),
-    "scr": ("scr", "scr-default"),
-}
-# the algorithm whose model card a name loads (nsd and oo run MURAL's trained UAV policy)
-MODEL_ALGORITHM = {"mural": "mural", "nsd": "mural", "oo": "mural", "team": "team", "scr": "scr"}
+from .models import ModelError, default_model_dir
 
 
-def _models_root() -> Path:
-    """Where the committed models are: $WPMEC_MODELS, else the source checkout's models/ (an
-    editable install), else ./models (a colcon install run from the repository root)."""
-    import os
-    if os.environ.get("WPMEC_MODELS"):
-        return Path(os.environ["WPMEC_MODELS"])
-    checkout = Path(__file__).resolve().parents[4] / "models"
-    return checkout if checkout.is_dir() else Path.cwd() / "models"
+@dataclass(frozen=True)
+class AlgorithmSpec:
+    """One algorithm: what decides the UAVs, what decides the devices, and how it is trained."""
+    name: str
+    label: str                 # for tables and plots
+    uav_side: str              # one line: what decides beta and the waypoints
+    device_side: str           # device_side.DEVICE_SIDES
+    policy: type | None = None  # a policy class (no training), or None for a learned UAV side
+    model: str | None = None    # learned: the algorithm whose trained model runs the UAV side
+    learner: str | None = None  # trainable: module supplying make_agent, make_learner, rewards,
+    #                             validation_reward and training_device_side
+
+    @property
+    def trainable(self) -> bool:
+        return self.learner is not None
+
+    def learned_module(self) -> ModuleType:
+        """The module of a trainable algorithm (imports torch)."""
+        if self.learner is None:
+            raise ValueError(f"algorithm {self.name!r} is not trained")
+        return importlib.import_module(self.learner)
 
 
-REPO_MODELS = _models_root()
+SPECS = (
+    AlgorithmSpec("mural", "MURAL", "Distral multi-task soft Q (trained)", "mural",
+                  model="mural", learner="wpmec_scheduler.distral.learned"),
+    AlgorithmSpec("nsd", "NSD", "MURAL's trained UAV policy", "nsd", model="mural"),
+    AlgorithmSpec("oo", "OO", "MURAL's trained UAV policy", "oo", model="mural"),
+    AlgorithmSpec("team", "TEAM", "independent DQN per UAV, reward minus own flight energy "
+                  "(trained)", "mural", model="team", learner="wpmec_scheduler.baselines.team"),
+    AlgorithmSpec("scr", "SCR", "one shared DQN, reward computed bits (trained)", "scr",
+                  model="scr", learner="wpmec_scheduler.baselines.scr"),
+    AlgorithmSpec("greedy", "greedy", "serve from the centroid of the nearest devices, charge "
+                  "below 25 %", "mural", policy=GreedyPolicy),
+    AlgorithmSpec("random", "random", "uniform random actions", "mural", policy=RandomPolicy),
+    AlgorithmSpec("lookahead", "lookahead", "one-step search with the exact slot model "
+                  "(reference)", "mural", policy=LookaheadPolicy),
+    AlgorithmSpec("rotation", "rotation", "one UAV serves, the fullest, hand over below 40 J "
+                  "(reference)", "mural", policy=RotationPolicy),
+)
+ALGORITHMS: dict[str, AlgorithmSpec] = {s.name: s for s in SPECS}
+TRAINABLE = tuple(s.name for s in SPECS if s.trainable)
 
 
 def algorithm_names() -> list[str]:
     return list(ALGORITHMS)
 
 
-def default_model_dir(cfg: WpmecConfig, default: str = "mural-default") -> Path:
-    """The committed model for the scenario's U: models/<alg>-default (U = 4) or <alg>-u<U>.
-
-    One model per U (distral/networks.py): the default directory when its card's U is the
-    scenario's, else models/<alg>-u<U> (alg = mural, team or scr; load_model then checks it
-    like any other).
-    """
-    import json
-    base = REPO_MODELS / default
+def spec(name: str) -> AlgorithmSpec:
+    """The spec of ``name``; ValueError naming the choices otherwise."""
     try:
-        trained_u = json.loads((base / "card.json").read_text())["config"]["world"]["num_uavs"]
-    except (OSError, ValueError, KeyError, TypeError):
-        trained_u = None
-    if trained_u == cfg.world.num_uavs:
-        return base
-    prefix = default[:-len("-default")] if default.endswith("-default") else default
-    return REPO_MODELS / f"{prefix}-u{cfg.world.num_uavs}"
+        return ALGORITHMS[name]
+    except KeyError:
+        raise ValueError(f"algorithm {name!r}: expected one of {', '.join(ALGORITHMS)}") from None
+
+
+def make_policy(name: str, cfg: WpmecConfig, model_dir: str | Path | None = None):
+    """The UAV policy of ``name``; a learned one loads ``model_dir`` (default: the committed
+    model for the scenario's U), greedy in pi_u (``distral/policy.py``)."""
+    s = spec(name)
+    if s.policy is not None:
+        return s.policy()
+    if model_dir is None:
+        model_dir = default_model_dir(cfg, s.model)
+        if not Path(model_dir).is_dir():
+            train = "wpmec train" + ("" if s.model == "mural" else f" --algorithm {s.model}")
+            raise ModelError(f"{model_dir}: no such model directory: algorithm {name!r} has no "
+                             f"model for U = {cfg.world.num_uavs} (train it with `{train} "
+                             f"--uavs {cfg.world.num_uavs} --out {model_dir}`, or pass a model "
+                             f"directory)")
+    from .distral.policy import MuralPolicy   # torch: only when a learned side runs
+    agent, hp, _ = load_model(model_dir, cfg, s.model)
+    return MuralPolicy(agent, hp, mode="greedy", name=name)
+
+
+def load_model(model_dir: str | Path, cfg: WpmecConfig | None = None, name: str = "mural"):
+    """(agent, hyperparameters, card) of a model directory of the trainable algorithm ``name``,
+    checked against its card and the scenario (``distral/model_io.load_model``)."""
+    from .distral import model_io   # torch: only when a model is loaded
+    return model_io.load_model(model_dir, cfg, name,
+                               make_agent=spec(name).learned_module().make_agent)
 
 
 def make_algorithm(name: str, cfg: WpmecConfig, model_dir: str | Path | None = None):
     """(policy, device_scheduler) for the algorithm ``name``."""
-    if name not in ALGORITHMS:
-        raise ValueError(f"algorithm {name!r}: expected one of {', '.join(ALGORITHMS)}")
-    side, default = ALGORITHMS[name]
-    if name == "greedy":
-        policy = GreedyPolicy()
-    elif name == "random":
-        policy = RandomPolicy()
-    else:  # learned: MURAL's UAV policy, greedy in pi_u (distral/policy.py), or TEAM / SCR
-        from .distral.model_io import ModelError, load_model
-        from .distral.policy import MuralPolicy
-        alg = MODEL_ALGORITHM[name]
-        if model_dir is None:
-            model_dir = default_model_dir(cfg, default)
-            if not Path(model_dir).is_dir():
-                train = "wpmec train" + ("" if alg == "mural" else f" --algorithm {alg}")
-                raise ModelError(f"{model_dir}: no such model directory: algorithm {name!r} "
-                                 f"has no model for U = {cfg.world.num_uavs} (train "
-                                 f"it with `{train} --uavs {cfg.world.num_uavs} --out "
-                                 f"{model_dir}`, or pass a model directory)")
-        agent, hp, _ = load_model(model_dir, cfg, alg)
-        policy = MuralPolicy(agent, hp, mode="greedy", name=name)
-    return policy, make_device_scheduler(side)
+    return make_policy(name, cfg, model_dir), make_device_scheduler(spec(name).device_side)

@@ -1,5 +1,5 @@
 # Parameters of the recorder node: what `wpmec run` gives it by default (`wpmec run --record`).
-# Generated from wpmec_scheduler.graph.node_parameters(); do not edit by hand. Regenerate with
+# Generated from wpmec_bringup.graph.node_parameters(); do not edit by hand. Regenerate with
 #   .venv/bin/python tests/unit/test_package_files.py --write-params
 # Use (after `colcon build` and `source install/setup.bash`):
 #   ros2 run wpmec_sim recorder --ros-args --params-file \

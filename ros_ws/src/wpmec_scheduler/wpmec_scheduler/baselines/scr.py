@@ -39,13 +39,13 @@ ALGORITHM = "scr"
 BITS_SCALE = 3e8   # bit per reward unit
 
 
-def scr_rewards(env, rewards, cfg):
+def slot_rewards(env, rewards, cfg):
     """(N, U): B / B_ref (shared) - lambda_u on a violation of UAV u's (10c)."""
     rec = env.last_record
     return rec.bits[:, None] / BITS_SCALE - cfg.reward.violation_penalty * rec.uav_violation
 
 
-def scr_validation_reward(slot: dict, cfg) -> float:
+def validation_reward(slot: dict, cfg) -> float:
     u = cfg.world.num_uavs
     return (slot["bits"] / BITS_SCALE
             - cfg.reward.violation_penalty * slot["uav_violations"] / u)
@@ -71,5 +71,14 @@ class ScrAgent(nn.Module):
         return torch.log_softmax(self.mu * self.q_values(obs), dim=-1)
 
 
+def make_agent(num_uavs: int, hp: DistralConfig) -> ScrAgent:
+    return ScrAgent(num_uavs, hp)
+
+
 def make_learner(agent: ScrAgent, hp: DistralConfig) -> DqnLearner:
     return DqnLearner(agent, hp, [agent.q])
+
+
+def training_device_side(hp: DistralConfig) -> str:
+    """SCR's own device side (alpha, tau maximising bits); MURAL's ``fallback`` stays fallback."""
+    return "scr" if hp.device_side == "mural" else hp.device_side

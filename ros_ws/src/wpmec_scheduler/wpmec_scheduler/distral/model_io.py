@@ -26,37 +26,14 @@ import torch
 
 from wpmec_sim.config import ConfigError, WpmecConfig, from_dict, validate
 
+from ..models import ModelError
 from .agent import DistralAgent
-from .config import ALGORITHMS, DistralConfig
+from .config import DistralConfig
 
 FORMAT = "wpmec-model/1"
 ALGORITHM = "mural"
 OBSERVATION = "egocentric-logpolar/2"
 WEIGHTS, CARD = "weights.pt", "card.json"
-
-
-class ModelError(ConfigError):
-    """A model directory that cannot be used: the message says which file and why, in one line.
-
-    A ``ConfigError`` (so a ``ValueError``): every ``wpmec`` command already reports those in one
-    line with exit status 2, ``wpmec run --algorithm mural --model DIR`` included.
-    """
-
-
-
-
-def make_agent(algorithm: str, num_uavs: int, hp: DistralConfig):
-    """The (untrained) networks of a learned algorithm: MURAL's Distral agent, or the TEAM / SCR
-    DQN baselines (baselines/team.py, baselines/scr.py), on the same hyperparameters."""
-    if algorithm == "mural":
-        return DistralAgent(num_uavs, hp)
-    if algorithm == "team":
-        from ..baselines.team import TeamAgent
-        return TeamAgent(num_uavs, hp)
-    if algorithm == "scr":
-        from ..baselines.scr import ScrAgent
-        return ScrAgent(num_uavs, hp)
-    raise ValueError(f"algorithm {algorithm!r}: expected one of {', '.join(ALGORITHMS)}")
 
 
 def save_model(out_dir: str | Path, agent, card: dict, algorithm: str = ALGORITHM) -> Path:
@@ -139,9 +116,10 @@ def load_weights(path: Path) -> dict:
 
 
 def load_model(model_dir: str | Path, cfg: WpmecConfig | None = None,
-               algorithm: str = ALGORITHM):
+               algorithm: str = ALGORITHM, make_agent=DistralAgent):
     """(agent, hyperparameters, card) of a model directory; ``cfg``: the scenario it must fit;
-    ``algorithm``: the one its card must name (mural, team or scr)."""
+    ``algorithm``: the one its card must name; ``make_agent(num_uavs, hp)``: its networks
+    (MURAL's by default; ``algorithms.load_model`` passes each algorithm's own)."""
     d = Path(model_dir)
     card = read_card(d, algorithm)
     where = str(d / CARD)
@@ -153,7 +131,7 @@ def load_model(model_dir: str | Path, cfg: WpmecConfig | None = None,
                          f"{cfg.world.num_uavs} (one model per U: train one with "
                          f"`wpmec train{_alg_option(algorithm)} --uavs {cfg.world.num_uavs}`)")
     state = load_weights(d / WEIGHTS)
-    agent = make_agent(algorithm, num_uavs, hp)
+    agent = make_agent(num_uavs, hp)
     try:
         agent.load_state_dict(state, strict=True)
     except RuntimeError as exc:

@@ -1,10 +1,10 @@
-"""``ros2 launch wpmec_scheduler wpmec.launch.py``: the node graph of ``wpmec run``, on a full install.
+"""``ros2 launch wpmec_bringup wpmec.launch.py``: the node graph of ``wpmec run``, on a full install.
 
-It starts the nodes of ``wpmec_scheduler.graph.NODES`` (plus the recorder with ``record:=true``)
+It starts the nodes of ``wpmec_bringup.graph.NODES`` (plus the recorder with ``record:=true``)
 with the parameters of ``graph.node_parameters()``, written to ``<run_dir>/params.yaml`` exactly
 as ``wpmec run`` writes them, and ends the launch when the simulator exits (its slots are done).
 The node list and the parameters come from ``graph`` at launch time, so this file states nothing
-twice. Arguments (``ros2 launch wpmec_scheduler wpmec.launch.py --show-args``):
+twice. Arguments (``ros2 launch wpmec_bringup wpmec.launch.py --show-args``):
 
 * the scenario: ``config`` (a scenario YAML, as ``wpmec run --config``), ``set`` (space-separated
   ``key=value`` overrides), ``devices``, ``uavs``, ``aps``, ``seed``;
@@ -23,12 +23,14 @@ import time
 import typing
 from pathlib import Path
 
-from wpmec_scheduler.graph import RunOptions, node_parameters, nodes_for
+from wpmec_bringup.cli.common import SCENARIO_SHORTCUTS, scenario_overrides
+from wpmec_bringup.graph import RunOptions, node_parameters, nodes_for
+from wpmec_sim.config import load_config
 
 # faults (the fault injector, a test tool of `wpmec run --drop/--delay`) is not a launch argument
 _RUN_FIELDS = {f.name: f for f in dataclasses.fields(RunOptions)
                if f.name not in ("summary_path", "faults")}
-_SCENARIO_ARGS = {"config": "", "set": "", "devices": "", "uavs": "", "aps": "", "seed": ""}
+_SCENARIO_ARGS = {"config": "", "set": "", **{opt: "" for opt in SCENARIO_SHORTCUTS}}
 
 
 def _text(value) -> str:
@@ -46,8 +48,7 @@ DEFAULTS: dict[str, str] = {
 _DESCRIPTIONS = {
     "config": "scenario YAML file (as wpmec run --config); '' = model.md defaults",
     "set": "space-separated key=value scenario overrides, e.g. 'world.num_devices=60'",
-    "devices": "shortcut for world.num_devices", "uavs": "shortcut for world.num_uavs",
-    "aps": "shortcut for world.num_aps", "seed": "shortcut for world.seed",
+    **{opt: f"shortcut for {key}" for opt, key in SCENARIO_SHORTCUTS.items()},
     "run_dir": "where params.yaml and summary.json go (default runs/launch-<time>)",
     "bag_dir": "with record:=true: the bag directory (default: run_dir/bag)",
 }
@@ -65,12 +66,7 @@ def _convert(name: str, text: str):
 
 def run_options(args: dict[str, str]) -> tuple[object, RunOptions, Path]:
     """(scenario config, RunOptions, run directory) from launch arguments (strings)."""
-    from wpmec_sim.config import load_config
-    overrides = [o for o in args.get("set", "").split() if o]
-    for arg, key in (("devices", "world.num_devices"), ("uavs", "world.num_uavs"),
-                     ("aps", "world.num_aps"), ("seed", "world.seed")):
-        if args.get(arg, ""):
-            overrides.append(f"{key}={args[arg]}")
+    overrides = scenario_overrides([o for o in args.get("set", "").split() if o], args)
     cfg = load_config(args.get("config") or None, overrides)
     run_dir = Path(args.get("run_dir") or time.strftime("runs/launch-%Y%m%d-%H%M%S"))
     values = {name: _convert(name, args.get(name, DEFAULTS[name])) for name in _RUN_FIELDS}

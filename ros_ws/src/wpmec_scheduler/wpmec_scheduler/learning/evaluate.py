@@ -19,6 +19,7 @@ import numpy as np
 from wpmec_sim.config import WpmecConfig
 from wpmec_sim.metrics import summarize
 
+from ..algorithms import make_algorithm
 from ..device_side import make_device_scheduler
 from ..rollout import run_headless
 
@@ -48,7 +49,6 @@ def evaluate(cfg: WpmecConfig, mural_policy, device_side: str, seeds: list[int],
     """Scores of MURAL (or the learned baseline ``name``: team, scr), random and greedy on
     ``seeds`` (see the module docstring). ``baseline_side``: the device side of random and greedy
     when it is not ``device_side`` (SCR runs its own; random and greedy keep MURAL's)."""
-    from ..algorithms import make_algorithm
     scheduler = make_device_scheduler(device_side)
     other = scheduler if baseline_side in (None, device_side) else make_device_scheduler(
         baseline_side)
@@ -71,27 +71,6 @@ def evaluate(cfg: WpmecConfig, mural_policy, device_side: str, seeds: list[int],
                      for key in METRICS}
     return {"seeds": [int(s) for s in seeds], "slots": int(slots), "device_side": device_side,
             "mural_mode": getattr(mural_policy, "mode", "greedy"), "scores": table,
-            "minus_greedy": paired, "markdown": markdown_table(table, paired, seeds, slots)}
-
-
-def evaluate_algorithms(cfg: WpmecConfig, names: list[str], seeds: list[int],
-                        slots: int) -> dict:
-    """Every algorithm of ``names`` as the registry builds it (``make_algorithm``: its own device
-    side and committed model) on ``seeds``: the table of model.md section 8, paired against
-    greedy when greedy is among them."""
-    from ..algorithms import make_algorithm
-    table = {}
-    for n in names:
-        policy, scheduler = make_algorithm(n, cfg)
-        summaries = run_seeds(cfg, policy, scheduler, seeds, slots)
-        table[n] = {key: _stats([s[key] * f for s in summaries]) for key, (_, f) in
-                    METRICS.items()}
-    paired = {}
-    if "greedy" in table:
-        paired = {n: {key: _stats(np.subtract(table[n][key]["per_seed"],
-                                              table["greedy"][key]["per_seed"]))
-                      for key in METRICS} for n in table if n != "greedy"}
-    return {"seeds": [int(s) for s in seeds], "slots": int(slots), "scores": table,
             "minus_greedy": paired, "markdown": markdown_table(table, paired, seeds, slots)}
 
 

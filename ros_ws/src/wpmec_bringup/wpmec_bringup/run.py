@@ -1,15 +1,20 @@
-"""``wpmec run`` on the node graph: start the nodes, follow the metrics, stop, summarise."""
+"""Run supervision: ``wpmec run`` on the node graph: start the nodes, follow the metrics, restart
+a node that dies, stop, summarise."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import signal
 import sys
 import time
 from pathlib import Path
 
+from wpmec_msgs_py import topics as T
+from wpmec_msgs_py.contract import MetricsMsg
 from wpmec_sim.metrics import format_summary
 
+from .cli.common import progress
 from .graph import Graph, RunOptions, free_domain_id
 
 
@@ -36,12 +41,9 @@ def _follow_metrics(domain_id: int, total: int, graph: Graph, bar,
                     restarts: dict[str, int] | None) -> None:
     """Show progress from /wpmec/metrics until the simulator exits (its slots are done).
     With ``restarts`` (a dict to fill), a node that dies is restarted (``_supervise``)."""
-    import os
     os.environ["ROS_DOMAIN_ID"] = str(domain_id)
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    from wpmec_msgs_py import topics as T
-    from wpmec_msgs_py.contract import MetricsMsg
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     node = rclpy.create_node("wpmec_run_monitor", context=ctx)
@@ -98,43 +100,26 @@ def _stop_recorder(graph: Graph, bag_dir: Path) -> str | None:
     return None
 
 
-def _faults(args, cfg):
-    """The fault injector's parameters from --drop/--delay/--jitter (None: no injector)."""
-    from wpmec_sim.config import validate
-    from wpmec_sim.faults import FaultParams
-    drop, delay, jitter = (getattr(args, k, 0.0) for k in ("drop", "delay", "jitter"))
-    if not (drop or delay or jitter):
-        return None
-    faults = FaultParams(drop=drop, delay=delay, jitter=jitter, seed=cfg.world.seed)
-    validate(faults)   # ConfigError naming the field, before anything starts
-    return faults
-
-
-def run_graph(args, cfg, run_dir: Path) -> int:
-    from .cli import _progress
-    faults = _faults(args, cfg)
-    record = not getattr(args, "no_record", False)
-    bag_dir = run_dir / "bag"
-    if record:
+def run_graph(cfg, opt: RunOptions, run_dir: Path, *, restart: bool = True) -> int:
+    """Run ``opt.slots`` slots of ``cfg`` through the node graph: start the nodes, follow the
+    metrics (restarting a node that dies unless ``restart`` is false), close the bag, write and
+    print the summary. The exit status: 0, or 1 when a node failed or the bag did not close."""
+    bag_dir = Path(opt.bag_dir)
+    if opt.record:
         _fresh_bag_dir(bag_dir)
-    opt = RunOptions(faults=faults, algorithm=args.algorithm, model_dir=args.model or "", rate=args.rate,
-                     decision_timeout=args.deadline, slots=args.slots,
-                     summary_path=str(run_dir / "summary.json"), visualization=not args.no_viz,
-                     record=record, bag_dir=str(bag_dir),
-                     checkpoint_path=str(run_dir / "checkpoint.npz"))
     domain = free_domain_id()
     print(f"wpmec run: starting the graph on ROS_DOMAIN_ID {domain} (logs, params and outputs in "
           f"{run_dir}/)", flush=True)
-    bar = _progress(args.slots, "slots")
+    bar = progress(opt.slots, "slots")
     t0 = time.perf_counter()
     with Graph(cfg, opt, run_dir, domain) as graph:
         graph.start()
-        restarts = None if getattr(args, "no_restart", False) else {}
-        _follow_metrics(domain, args.slots, graph, bar, restarts)
+        restarts = {} if restart else None
+        _follow_metrics(domain, opt.slots, graph, bar, restarts)
         graph.wait("simulator", timeout=30)
         bar.close()
         failed = graph.failed()
-        record_error = _stop_recorder(graph, bag_dir) if record and not failed else None
+        record_error = _stop_recorder(graph, bag_dir) if opt.record and not failed else None
     wall = time.perf_counter() - t0
     if failed:
         for name, code in failed.items():
@@ -144,16 +129,17 @@ def run_graph(args, cfg, run_dir: Path) -> int:
     if record_error:
         print(f"wpmec run: {record_error}", file=sys.stderr)
         return 1
-    doc = json.loads((run_dir / "summary.json").read_text())
-    doc.update({"algorithm": args.algorithm, "slots": args.slots, "wall_time_s": wall,
-                "ros_domain_id": domain, "rate": args.rate, "restarts": restarts or {}})
-    (run_dir / "summary.json").write_text(json.dumps(doc, indent=1))
-    print(format_summary(doc["summary"], f"wpmec run: {args.algorithm}, M={cfg.world.num_devices}"
+    summary_path = Path(opt.summary_path)
+    doc = json.loads(summary_path.read_text())
+    doc.update({"algorithm": opt.algorithm, "slots": opt.slots, "wall_time_s": wall,
+                "ros_domain_id": domain, "rate": opt.rate, "restarts": restarts or {}})
+    summary_path.write_text(json.dumps(doc, indent=1))
+    print(format_summary(doc["summary"], f"wpmec run: {opt.algorithm}, M={cfg.world.num_devices}"
                          f", U={cfg.world.num_uavs}, APs={cfg.world.num_aps}, seed "
-                         f"{cfg.world.seed}, {args.slots} slots through the node graph "
+                         f"{cfg.world.seed}, {opt.slots} slots through the node graph "
                          f"(ROS_DOMAIN_ID {domain}, {wall:.1f} s, "
-                         f"{args.slots / wall:.0f} slots/s)"))
-    print(f"  written                    {run_dir / 'summary.json'}")
-    if record:
+                         f"{opt.slots / wall:.0f} slots/s)"))
+    print(f"  written                    {summary_path}")
+    if opt.record:
         print(f"  recorded                   {bag_dir} (wpmec bag info {bag_dir})")
     return 0

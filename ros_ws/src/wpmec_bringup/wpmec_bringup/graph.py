@@ -14,6 +14,11 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import yaml
+from wpmec_msgs_py import topics as T
+from wpmec_msgs_py.middleware import middleware_environment
+from wpmec_scheduler.algorithms import ALGORITHMS
+from wpmec_sim.checkpoint import remove_checkpoint
 from wpmec_sim.config import WpmecConfig, flatten, to_dict
 from wpmec_sim.faults import FaultParams
 from wpmec_sim.ros_params import write_params_file
@@ -41,7 +46,7 @@ FAULT_INJECTOR = NodeSpec("wpmec_sim", "fault_injector", "fault_injector",
 @dataclass(frozen=True)
 class RunOptions:
     algorithm: str = "mural"
-    device_side: str = ""      # "" = the algorithm's own (algorithms.ALGORITHMS)
+    device_side: str = ""      # "" = the algorithm's own (AlgorithmSpec.device_side)
     model_dir: str = ""
     rate: float = 0.0
     decision_timeout: float = 2.0
@@ -60,8 +65,7 @@ class RunOptions:
 
 def node_parameters(cfg: WpmecConfig, opt: RunOptions) -> dict[str, dict]:
     """Every node's parameters for one run (the content of its params file)."""
-    from .algorithms import ALGORITHMS
-    side = opt.device_side or ALGORITHMS[opt.algorithm][0]
+    side = opt.device_side or ALGORITHMS[opt.algorithm].device_side
     scenario = flatten(cfg)
     params = {
         "simulator": {**scenario, "sim.rate": opt.rate, "sim.decision_timeout": opt.decision_timeout,
@@ -74,7 +78,6 @@ def node_parameters(cfg: WpmecConfig, opt: RunOptions) -> dict[str, dict]:
         "policy": {**scenario, "policy.algorithm": opt.algorithm, "policy.model_dir": opt.model_dir},
     }
     if opt.record:
-        import yaml
         params["recorder"] = {"num_uavs": cfg.world.num_uavs, "bag_dir": opt.bag_dir,
                               "algorithm": opt.algorithm, "device_side": side,
                               "scenario": yaml.safe_dump(to_dict(cfg), sort_keys=False)}
@@ -95,7 +98,7 @@ def node_arguments(opt: RunOptions) -> dict[str, list[str]]:
     publishes its decision to the injector's input instead (a remapping)."""
     if opt.faults is None:
         return {}
-    from wpmec_msgs_py import topics as T
+    # the injector's topic names live with the node (rclpy): imported only with faults
     from wpmec_sim.fault_injector_node import DECISION_TOPICS, injected_topic
     return {T.topic(name).publisher: ["-r", f"{name}:={injected_topic(name)}"]
             for name in DECISION_TOPICS}
@@ -113,7 +116,6 @@ def free_domain_id() -> int:
 
 
 def graph_environment(domain_id: int) -> dict[str, str]:
-    from wpmec_msgs_py.middleware import middleware_environment
     env = middleware_environment(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -150,7 +152,6 @@ class Graph:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         if not self.procs and self.opt.checkpoint_path:
             # A new run is a new world; only a restart within this run resumes.
-            from wpmec_sim.checkpoint import remove_checkpoint
             remove_checkpoint(self.opt.checkpoint_path)
         params_file = write_params_file(self.run_dir / "params.yaml",
                                         node_parameters(self.cfg, self.opt))

@@ -1,8 +1,6 @@
-"""``wpmec train``: its command line (argparse), without importing torch until it runs.
-
-Every ``wpmec`` command builds the whole parser; importing the trainer here (torch, ~2-5 s)
-would slow ``wpmec --help`` and ``wpmec run`` for nothing.
-"""
+"""``wpmec train``: train a learned UAV side (``algorithms.TRAINABLE``) and write its model
+directory. The trainer (torch, ~2 s to import) is imported when the command runs, not when its
+options are listed."""
 from __future__ import annotations
 
 import dataclasses
@@ -10,16 +8,16 @@ import sys
 import typing
 from pathlib import Path
 
+from wpmec_scheduler.algorithms import TRAINABLE
+from wpmec_scheduler.distral.config import DistralConfig
 from wpmec_sim.config import describe, from_dict, validate
 
-from .config import ALGORITHMS, DistralConfig
+from .common import add_scenario_options, scenario_from_args
 
 
-def add_train_parser(subparsers) -> None:
-    """Register ``wpmec train`` (called from cli.build_parser)."""
-    from ..cli import add_scenario_options
-    p = subparsers.add_parser(
-        "train", help="train MURAL's UAV side (Distral) and write a model directory",
+def register(sub, name: str, help: str) -> None:
+    p = sub.add_parser(
+        name, help=help,
         description="Train MURAL's Distral multi-task soft Q-learning on the headless batched "
         "environment (Algorithm 1 with Algorithm 2's alternation in every slot) and write "
         "DIR/weights.pt, card.json, training_log.csv and training_curve.png. The scenario seed "
@@ -27,10 +25,10 @@ def add_train_parser(subparsers) -> None:
     add_scenario_options(p)
     p.add_argument("--out", metavar="DIR", help="model directory to write (default: "
                    "runs/train-mural-u<U>-s<seed>)")
-    p.add_argument("--algorithm", choices=ALGORITHMS, default="mural",
+    p.add_argument("--algorithm", choices=TRAINABLE, default="mural",
                    help="mural (Distral, default) or a learned baseline of model.md section 8 on "
                    "the same loop and hyperparameters: team (independent DQN per UAV, reward "
-                   "minus own energy) or scr (one shared DQN, reward computed bits, device side "
+                   "minus own flight energy) or scr (one shared DQN, reward computed bits, device side "
                    "scr)")
     p.add_argument("--no-eval", action="store_true", help="skip the held-out evaluation")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -55,16 +53,15 @@ def hyperparameters_from_args(args) -> DistralConfig:
 
 
 def cmd_train(args) -> int:
-    from ..cli import scenario_from_args
     cfg = scenario_from_args(args)
     hp = hyperparameters_from_args(args)
-    alg = getattr(args, "algorithm", "mural")
+    alg = args.algorithm
     out = Path(args.out or f"runs/train-{alg}-u{cfg.world.num_uavs}-s{cfg.world.seed}")
     log = lambda msg: print(msg, file=sys.stderr)  # noqa: E731
     log(f"wpmec train --algorithm {alg}: M={cfg.world.num_devices}, U={cfg.world.num_uavs}, "
         f"APs={cfg.world.num_aps}, seed {cfg.world.seed}, {hp.episodes} episodes x {hp.slots} "
         f"slots, {hp.num_envs} envs in lockstep -> {out}")
-    from .train import train
+    from wpmec_scheduler.learning.train import train   # torch: only when training runs
     card = train(cfg, hp, out, progress=not args.quiet, evaluate_after=not args.no_eval, log=log,
                  algorithm=alg)
     t = card["training"]

@@ -8,12 +8,10 @@ metric, one line per algorithm, mean +- std over seeds as a band) and ``results.
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import hashlib
 import json
 import os
-import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
@@ -21,7 +19,14 @@ from pathlib import Path
 
 import numpy as np
 
-from wpmec_sim.config import WpmecConfig, load_config, to_dict
+from wpmec_scheduler.algorithms import ALGORITHMS, make_algorithm
+from wpmec_scheduler.models import REPO_MODELS, ModelError
+from wpmec_scheduler.policy import single_thread_inference
+from wpmec_scheduler.rollout import run_headless
+from wpmec_sim.config import WpmecConfig, make_config, to_dict
+from wpmec_sim.metrics import WALL_TIME_KEYS, summarize
+
+from .graph import Graph, RunOptions, free_domain_id
 
 # Held-out evaluation seeds 1000+: training episodes use 1e6 (seed + 1) + e and validation
 # 900000+ (distral/config.py), so the three never overlap.
@@ -68,13 +73,7 @@ def point_config(base: WpmecConfig, sweeps: dict, p: Point) -> WpmecConfig:
 
 def run_point(base: dict, sweeps: dict, p: Point) -> dict:
     """One headless run (in a worker process): the row of runs.csv."""
-    from .policy import single_thread_inference
     single_thread_inference()
-    from .algorithms import make_algorithm
-    from .rollout import run_headless
-    from wpmec_sim.config import make_config
-    from wpmec_sim.metrics import summarize
-    from .distral.model_io import ModelError
     cfg = point_config(make_config(base), sweeps, p)
     try:
         policy, side = make_algorithm(p.algorithm, cfg)
@@ -126,10 +125,7 @@ def run_sweeps(base: WpmecConfig, algorithms: list[str], sweeps: dict, seeds: in
 def time_per_slot(base: WpmecConfig, algorithms: list[str], values: list[int],
                   slots: int) -> list[dict]:
     """Execution time per slot (alternation: tau* + policy) against M, one process, in turn."""
-    from .policy import single_thread_inference
     single_thread_inference()
-    from .algorithms import make_algorithm
-    from .rollout import run_headless
     out = []
     for a in algorithms:
         for m in values:
@@ -148,10 +144,9 @@ def time_per_slot(base: WpmecConfig, algorithms: list[str], values: list[int],
 
 def convergence(algorithms: list[str]) -> list[dict]:
     """Episodes and seconds to 95 % of the final plateau, from the committed model cards."""
-    from .algorithms import ALGORITHMS, REPO_MODELS
     rows, seen = [], set()
     for a in algorithms:
-        model = ALGORITHMS[a][1]
+        model = ALGORITHMS[a].model and f"{ALGORITHMS[a].model}-default"
         if model is None or model in seen:
             continue
         seen.add(model)
@@ -297,10 +292,6 @@ def write_csv(rows: list[dict], path: Path) -> None:
 
 def through_graph_check(base: WpmecConfig, spec: str, slots: int, out: Path) -> dict:
     """Run one point ALGORITHM:SWEEP=VALUE through the ROS 2 nodes and compare with headless."""
-    from .algorithms import make_algorithm
-    from .graph import Graph, RunOptions, free_domain_id
-    from .rollout import run_headless
-    from wpmec_sim.metrics import WALL_TIME_KEYS, summarize
     try:
         algorithm, point = spec.split(":")
         sweep, value = point.split("=")
@@ -325,72 +316,3 @@ def through_graph_check(base: WpmecConfig, spec: str, slots: int, out: Path) -> 
     return {"point": spec, "slots": slots, "graph_efficiency": summarize(graph)["efficiency_mbit_per_j"],
             "headless_efficiency": summarize(head)["efficiency_mbit_per_j"],
             "differing_values": diffs, "agrees": diffs == 0}
-
-
-def cmd_experiments(args) -> int:
-    from tqdm import tqdm
-    from .algorithms import algorithm_names
-    base = load_config(args.config, args.overrides)
-    sweeps = QUICK if args.quick else FULL
-    seeds = args.seeds if args.seeds is not None else (2 if args.quick else 5)
-    slots = args.slots if args.slots is not None else (50 if args.quick else 300)
-    algorithms = args.algorithms or algorithm_names()
-    unknown = [a for a in algorithms if a not in algorithm_names()]
-    if unknown:
-        print(f"wpmec experiments: unknown algorithm {unknown[0]!r}; choose from "
-              f"{', '.join(algorithm_names())}", file=sys.stderr)
-        return 2
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    if args.through_graph:
-        res = through_graph_check(base, args.through_graph, args.graph_slots, out)
-        print(json.dumps(res, indent=1))
-        return 0 if res["agrees"] else 1
-    bar = tqdm(total=0, unit="run", dynamic_ncols=True, disable=not sys.stderr.isatty())
-    rows = run_sweeps(base, algorithms, sweeps, seeds, slots, Path(args.cache or out / "cache"),
-                      args.workers, bar)
-    bar.close()
-    timing = time_per_slot(base, algorithms, sweeps["devices"][1], args.timing_slots)
-    conv = convergence(algorithms)
-    wall = time.perf_counter() - t0
-    write_csv(rows, out / "runs.csv")
-    write_csv(timing, out / "execution_time.csv")
-    files = plot(rows, sweeps, timing, out)
-    meta = {"command": "wpmec experiments " + " ".join(sys.argv[2:]) if sys.argv[1:2] ==
-            ["experiments"] else "wpmec experiments", "seeds": sorted({r["seed"] for r in rows}),
-            "slots": slots, "wall_s": wall, "cores": os.cpu_count()}
-    table = markdown(rows, sweeps, timing, conv, meta)
-    (out / "results.md").write_text(table)
-    if args.readme:
-        update_readme(Path(args.readme), out, table)
-    (out / "meta.json").write_text(json.dumps(meta | {"convergence": conv}, indent=1))
-    print(f"wpmec experiments: {len(rows)} runs, {wall:.0f} s; wrote {out / 'runs.csv'}, "
-          f"{out / 'results.md'}, " + ", ".join(str(f) for f in files))
-    return 0
-
-
-def add_experiments_parser(sub) -> None:
-    p = sub.add_parser("experiments", help="run the sweeps of model.md section 9",
-                       description=__doc__.split("\n\n")[0])
-    p.add_argument("--quick", action="store_true",
-                   help="small version: 2 values per sweep, 2 seeds, 50 slots (under 2 minutes)")
-    p.add_argument("--algorithms", nargs="+", metavar="NAME", help="default: all of them")
-    p.add_argument("--seeds", type=int, help="seeds per point (default 5; --quick 2)")
-    p.add_argument("--slots", type=int, help="slots per run (default 300; --quick 50)")
-    p.add_argument("--timing-slots", type=int, default=30,
-                   help="slots per execution-time measurement (default: %(default)s)")
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
-                   help="parallel processes (default: the number of cores)")
-    p.add_argument("--out", default="runs/experiments", help="output folder (default: %(default)s)")
-    p.add_argument("--cache", help="cache folder (default: OUT/cache); finished runs are reused")
-    p.add_argument("--readme", metavar="README.md",
-                   help="also replace the README's generated Results block with this run's")
-    p.add_argument("--through-graph", metavar="ALG:SWEEP=VALUE",
-                   help="run one point through the ROS 2 nodes and check it agrees with headless")
-    p.add_argument("--graph-slots", type=int, default=50,
-                   help="slots for --through-graph (default: %(default)s)")
-    p.add_argument("--config", metavar="YAML", help="base scenario (default: model.md's)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a base-scenario parameter (repeatable)")
-    p.set_defaults(func=cmd_experiments)

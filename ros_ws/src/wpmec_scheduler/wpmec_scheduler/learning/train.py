@@ -1,0 +1,302 @@
+"""Training a learned UAV side (Algorithm 1, with Algorithm 2's alternation in every slot).
+
+``num_envs`` headless environments run in lockstep, each slot of each one an episode slot of
+Algorithm 1. Per batched slot:
+
+1. ``decide_slot`` alternates tau^(t,i) (the device side) and the task policies pi_u (sampled,
+   ``MuralPolicy`` mode ``sample``) until psi1-psi3 hold or I_max rounds: the same loop as in
+   execution (Algorithm 2);
+2. the environments run the slot; every UAV gets R'_u (19)-(20), per slot (``env.rewards``);
+3. the joint transition (s_u of the final round, a_u, R'_u, s_u' of the next slot's first round)
+   of every environment goes to the replay buffer;
+4. once ``learning_starts`` transitions are in, ``updates_per_slot`` times: one gradient step on
+   every Q_u, then one on pi0, then the Polyak targets (``DistralLearner.update``).
+
+Episode e (e = 0, 1, ...) uses scenario seed 1_000_000 * (seed + 1) + e, so a training run never
+meets the held-out seeds of ``evaluate.py`` (< 1e6), and starts its UAVs with batteries drawn
+from [start_energy_min, start_energy_max] (``training_scenario``: exploring starts). Deterministic on CPU given the seed:
+``torch.manual_seed``, one ``numpy.random.Generator`` for replay batches and the policy's
+exploration, ``torch.use_deterministic_algorithms`` and a fixed thread count.
+
+The same loop trains every trainable algorithm of the registry (``algorithms.TRAINABLE``: MURAL
+and the learned baselines TEAM and SCR, ``wpmec train --algorithm team|scr``). The algorithm's
+module (``AlgorithmSpec.learner``: ``distral/learned.py``, ``baselines/team.py``,
+``baselines/scr.py``) supplies ``make_agent``, ``make_learner``, ``slot_rewards``,
+``validation_reward`` and ``training_device_side``; episodes, seeds, environments, replay, batch,
+learning rate, networks, exploration sampler, validation and checkpoint selection are
+``DistralConfig``'s, the same budget for all.
+
+Output directory: ``weights.pt``, ``card.json`` (see ``model_io.py``), ``training_log.csv`` (one
+row per episode), ``training_curve.png``. TensorBoard events are written too if
+``torch.utils.tensorboard`` imports (it needs the tensorboard package, which this project does not
+install; without it the run says so once and goes on).
+"""
+from __future__ import annotations
+
+import copy
+import csv
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from wpmec_sim.config import WpmecConfig, to_dict, validate
+from wpmec_sim.env import WpmecEnv
+
+from ..algorithms import AlgorithmSpec, spec
+from ..alternation import DeviceSchedulerRole, decide_slot
+from ..device_side import make_device_scheduler
+from ..distral.agent import to_tensors
+from ..distral.config import DistralConfig
+from ..distral.model_io import save_model
+from ..distral.observation import encode, observation_size
+from ..distral.policy import MuralPolicy
+from ..distral.replay import ReplayBuffer
+from ..rollout import run_headless
+from .card import (convergence, plot_curve, train_command, versions, wall_at_episode,
+                   weights_digest)
+from .evaluate import evaluate
+
+TRAIN_SEED_BASE = 1_000_000
+VALIDATION_SEED_BASE = 900_000
+LOG_FIELDS = ("episode", "iteration", "scenario_seed", "return", "reward_per_slot",
+              "efficiency_mbit_per_j", "uav_violations", "mean_rounds", "q_loss", "pi0_loss",
+              "grad_steps", "wall_s", "validation_reward_per_slot",
+              "validation_efficiency_mbit_per_j", "validation_violations")
+
+
+def training_seeds(seed: int, first: int, count: int) -> list[int]:
+    """Scenario seeds of episodes first .. first + count - 1 (disjoint from held-out < 1e6)."""
+    return [TRAIN_SEED_BASE * (seed + 1) + first + i for i in range(count)]
+
+
+def training_scenario(cfg: WpmecConfig, hp: DistralConfig) -> WpmecConfig:
+    """The scenario of the training episodes: ``cfg`` with the UAVs' initial energy drawn from
+    [start_energy_min, start_energy_max] x E_max (exploring starts).
+
+    With the scenario's [0.5, 1] and a near-uniform training policy (charging about half the
+    time refills a battery in a few slots) the replay never holds a nearly empty battery, and the
+    greedy policy, which serves much more, then drains its battery without having learned what
+    (10c) costs. Validation and evaluation run ``cfg`` itself.
+    """
+    return cfg.replace(uav__initial_energy_min=hp.start_energy_min,
+                       uav__initial_energy_max=hp.start_energy_max)
+
+
+def validate_greedy(cfg, agent, hp, scheduler, validation_reward) -> dict:
+    """The greedy policy on the validation seeds (one episode each): its mean reward per slot
+    (the algorithm's own, ``validation_reward(slot_metrics, cfg)``; MURAL's is eta / scale -
+    lambda_u per violation, averaged over UAVs), its mean efficiency (Mbit/J) and its
+    violations per episode."""
+    policy = MuralPolicy(agent, hp, mode="greedy")
+    reward, eff, viol = [], [], []
+    for s in range(VALIDATION_SEED_BASE, VALIDATION_SEED_BASE + hp.validate_seeds):
+        slots = run_headless(cfg, policy, scheduler, hp.slots, seed=s)[0]
+        e = np.array([x["efficiency"] for x in slots])
+        reward.append(np.mean([validation_reward(x, cfg) for x in slots]))
+        eff.append(e.mean() / 1e6)
+        viol.append(sum(x["uav_violations"] for x in slots))
+    return {"reward_per_slot": round(float(np.mean(reward)), 5),
+            "efficiency_mbit_per_j": round(float(np.mean(eff)), 4),
+            "violations": round(float(np.mean(viol)), 2)}
+
+
+def first_round_observation(env: WpmecEnv, scheduler, hp: DistralConfig) -> np.ndarray:
+    """s' as the next slot's round 1 sees it (tau against the loiter decision, alternation.py)."""
+    devices = DeviceSchedulerRole(env.config, scheduler).start_slot(env.state)
+    return encode(env.state, devices, env.config, hp)
+
+
+def train(cfg: WpmecConfig, hp: DistralConfig, out: str | Path, *, progress: bool = True,
+          evaluate_after: bool = True, log=print, algorithm: str = "mural") -> dict:
+    """Train ``algorithm`` (one of ``algorithms.TRAINABLE``), write the model directory ``out``,
+    return its card. Deterministic on CPU given the scenario seed."""
+    alg = spec(algorithm)
+    if not alg.trainable:
+        raise ValueError(f"algorithm {algorithm!r} is not trained (trainable: mural, team, scr)")
+    validate(cfg)
+    validate(hp)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    prev_threads, prev_det = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
+    torch.set_num_threads(hp.threads)
+    torch.use_deterministic_algorithms(True)
+    torch.manual_seed(cfg.world.seed)
+    try:
+        return _train(cfg, hp, out, alg, progress, evaluate_after, log)
+    finally:
+        torch.set_num_threads(prev_threads)
+        torch.use_deterministic_algorithms(prev_det)
+
+
+def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> dict:
+    seed = cfg.world.seed
+    rng = np.random.default_rng(seed)
+    n_envs, n_uavs = hp.num_envs, cfg.world.num_uavs
+    learned = alg.learned_module()
+    device_side = learned.training_device_side(hp)
+    scheduler = make_device_scheduler(device_side)
+    agent = learned.make_agent(n_uavs, hp)
+    learner = learned.make_learner(agent, hp)
+    policy = MuralPolicy(agent, hp, mode="sample", name=alg.name)
+    buffer = ReplayBuffer(hp.buffer_size, n_uavs, observation_size(hp))
+    env = WpmecEnv(training_scenario(cfg, hp), n_envs, device_scheduler=scheduler)
+    writer = _tensorboard(out, log)
+    bar = _progress(hp.episodes, progress)
+    log_file = open(out / "training_log.csv", "w", newline="")
+    csv_out = csv.DictWriter(log_file, fieldnames=LOG_FIELDS)
+    csv_out.writeheader()
+    returns: list[float] = []
+    checks: list[tuple[int, float]] = []   # (episode, validation efficiency)
+    best = None                             # the selected checkpoint (select_best)
+    t_start = time.perf_counter()
+    t_learn, steps_at_learn, validation_s = None, 0, 0.0
+    env_slots = 0
+    iterations = hp.episodes // n_envs
+    try:
+        for it in range(iterations):
+            first = it * n_envs
+            seeds = training_seeds(seed, first, n_envs)
+            env.reset(seed=seeds)
+            policy.reset(n_envs, seed=int(rng.integers(2 ** 62)))
+            ep_reward, ep_eff, ep_viol = np.zeros(n_envs), np.zeros(n_envs), np.zeros(n_envs)
+            rounds, losses = 0, []
+            for _ in range(hp.slots):
+                # collect: one slot of Algorithm 2 with the sampling task policies
+                d = decide_slot(env.state, policy, scheduler, cfg)
+                obs, act = policy.last_obs, policy.last_actions
+                _, env_rewards, *_ = env.step(d.uav, d.devices)
+                rew = np.asarray(learned.slot_rewards(env, env_rewards, cfg), dtype=np.float64)
+                # store: the joint transition of every environment
+                buffer.add(obs, act, rew.astype(np.float32),
+                           first_round_observation(env, scheduler, hp))
+                rec = env.last_record
+                ep_reward += rew.mean(axis=1)
+                ep_eff += rec.efficiency
+                ep_viol += rec.uav_violations
+                rounds += d.rounds
+                env_slots += n_envs
+                # update: every Q_u, then pi0, then the targets
+                if buffer.size >= hp.learning_starts:
+                    if t_learn is None:
+                        t_learn, steps_at_learn = time.perf_counter(), learner.steps
+                    for _ in range(hp.updates_per_slot):
+                        losses.append(learner.update(to_tensors(buffer.sample(rng, hp.batch_size)),
+                                                     to_tensors(buffer.sample(rng, hp.batch_size))))
+            # validate: the greedy policy on the validation seeds, keep the best checkpoint
+            check = {}
+            if hp.validate_every and ((it + 1) % hp.validate_every == 0 or it + 1 == iterations):
+                t_check = time.perf_counter()
+                check = validate_greedy(cfg, agent, hp, scheduler, learned.validation_reward)
+                checks.append((first + n_envs, check["efficiency_mbit_per_j"]))
+                if best is None or check["reward_per_slot"] > best["reward_per_slot"]:
+                    best = {"episode": first + n_envs, "grad_steps": learner.steps, **check,
+                            "state": copy.deepcopy(agent.state_dict())}
+                validation_s += time.perf_counter() - t_check
+            # log: one CSV row (and TensorBoard scalars) per episode
+            wall = time.perf_counter() - t_start
+            q_loss = float(np.mean([x["q_loss"] for x in losses])) if losses else float("nan")
+            pi_loss = float(np.mean([x["pi0_loss"] for x in losses])) if losses else float("nan")
+            for i in range(n_envs):
+                row = {"episode": first + i + 1, "iteration": it + 1, "scenario_seed": seeds[i],
+                       "return": ep_reward[i], "reward_per_slot": ep_reward[i] / hp.slots,
+                       "efficiency_mbit_per_j": ep_eff[i] / hp.slots / 1e6,
+                       "uav_violations": int(ep_viol[i]), "mean_rounds": rounds / hp.slots,
+                       "q_loss": q_loss, "pi0_loss": pi_loss, "grad_steps": learner.steps,
+                       "wall_s": round(wall, 3),
+                       **{f"validation_{k}": v for k, v in check.items()}}
+                csv_out.writerow(row)
+                returns.append(float(ep_reward[i]))
+                if writer is not None:
+                    writer.add_scalar("return", ep_reward[i], first + i + 1)
+            log_file.flush()
+            bar.update(n_envs)
+            bar.set_postfix_str(f"return {ep_reward.mean():.2f} | {env_slots / wall:.0f} slots/s"
+                                f" | {learner.steps / wall:.0f} steps/s")
+    finally:
+        bar.close()
+        log_file.close()
+        if writer is not None:
+            writer.close()
+    wall = time.perf_counter() - t_start
+    learn_wall = (time.perf_counter() - t_learn - validation_s) if t_learn is not None else 0.0
+    training = _training_summary(out, hp, returns, wall, learn_wall, validation_s, env_slots,
+                                 learner.steps - steps_at_learn, learner.steps)
+    if best is not None:
+        training["final_validation"] = dict(check)
+        training["best_validation"] = {k: v for k, v in best.items() if k != "state"}
+    if hp.select_best and best is not None:
+        agent.load_state_dict(best["state"])   # the checkpoint with the best validation reward
+        training["selected"] = (f"checkpoint after episode {best['episode']} (best validation "
+                                f"reward of {len(checks)} checks)")
+    else:
+        training["selected"] = "final weights"
+    return _write_model(cfg, hp, out, alg, agent, device_side, training, returns, checks,
+                        evaluate_after)
+
+
+def _training_summary(out, hp, returns, wall, learn_wall, validation_s, env_slots, learn_steps,
+                      steps) -> dict:
+    conv = convergence(returns)
+    return {
+        "wall_time_s": wall, "validation_s": validation_s, "episodes": hp.episodes,
+        "env_slots": env_slots, "env_slots_per_s": env_slots / wall, "grad_steps": steps,
+        "grad_steps_per_s": learn_steps / learn_wall if learn_wall else 0.0,
+        "grad_steps_per_s_definition": "gradient steps (one on every Q_u + one on pi0) per "
+                                       "second of wall time, from the first update on, "
+                                       "simulation and alternation included, validation "
+                                       "checks excluded",
+        **conv,
+        "seconds_to_convergence": wall_at_episode(out / "training_log.csv",
+                                                  conv["episodes_to_convergence"]),
+        "final_return_mean_last_10pct": conv["plateau_return"],
+        "validation_seeds": list(range(VALIDATION_SEED_BASE,
+                                       VALIDATION_SEED_BASE + hp.validate_seeds))
+        if hp.validate_every else [],
+    }
+
+
+def _write_model(cfg, hp, out, alg, agent, device_side, training, returns, checks,
+                 evaluate_after) -> dict:
+    """weights.pt, card.json (with the held-out evaluation) and training_curve.png."""
+    card = {
+        "name": out.name, "seed": cfg.world.seed, "num_uavs": cfg.world.num_uavs,
+        "device_side": device_side, "training": training, "config": to_dict(cfg),
+        "hyperparameters": to_dict(hp), "versions": versions(),
+        "command": train_command(cfg, hp, alg.name),
+    }
+    if alg.name != "mural":
+        card["baseline"] = (f"{alg.name}: see wpmec_scheduler/baselines/{alg.name}.py; device "
+                            f"side {device_side!r} (hyperparameters.device_side is MURAL's "
+                            f"option, which {alg.name} maps to it); the reward in training_log "
+                            f"and validation is {alg.name}'s own")
+    save_model(out, agent, card, alg.name)  # weights first: a crash in the evaluation keeps it
+    card["weights_digest"] = weights_digest(agent)
+    if evaluate_after and hp.eval_seeds > 0:
+        agent.eval()
+        seeds = list(range(hp.eval_seed, hp.eval_seed + hp.eval_seeds))
+        card["evaluation"] = evaluate(cfg, MuralPolicy(agent, hp, mode="greedy", name=alg.name),
+                                      device_side, seeds, hp.eval_slots, name=alg.name,
+                                      baseline_side=hp.device_side)
+    save_model(out, agent, card, alg.name)
+    plot_curve(out / "training_curve.png", returns, convergence(returns), card, alg.label,
+               checks)
+    return json.loads((out / "card.json").read_text())
+
+
+def _progress(total: int, enabled: bool):
+    from tqdm import tqdm
+    return tqdm(total=total, unit="episode", dynamic_ncols=True,
+                disable=(not enabled) or None, mininterval=1.0)
+
+
+def _tensorboard(out: Path, log):
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        log("note: torch.utils.tensorboard does not import (tensorboard is not installed); "
+            "no TensorBoard events, training_log.csv has everything")
+        return None
+    return SummaryWriter(str(out / "tensorboard"))
