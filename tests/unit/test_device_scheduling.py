@@ -2,8 +2,9 @@
 import numpy as np
 import pytest
 
-from wpmec_scheduler.device_scheduling import DeviceSchedule, device_types, schedule_devices
+from wpmec_scheduler.device_scheduling import device_types, schedule_devices
 from wpmec_sim.config import DeviceConfig, make_config
+from wpmec_sim.physics import DeviceDecision
 
 pytestmark = pytest.mark.filterwarnings("error")     # no RuntimeWarning may escape
 
@@ -41,7 +42,7 @@ def test_device_types_threshold_is_strict_and_uses_configured_power():
 def test_single_type1_device_takes_the_upper_end():
     # E = 0.3 > 0.1125: type-1; 17a: 0.1125 tau <= 0.3, 17b: 0.3 tau <= 0.4875: [0, 1]
     s = one(0.3, 0.2, 1e7, 0.1)
-    assert isinstance(s, DeviceSchedule)
+    assert isinstance(s, DeviceDecision) and s.local
     assert s.alpha.tolist() == [[1]] and s.alpha.shape == (1, 1) and s.tau.shape == (1,)
     assert s.lower[0] == 0.0 and s.upper[0] == 1.0
     # A = 1e7, B = 1e7, C = 0.1, D = 26.0125: AD - BC > 0, upper end

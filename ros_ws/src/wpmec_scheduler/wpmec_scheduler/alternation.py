@@ -14,17 +14,18 @@ ROS nodes drive the same roles, so the graph and the environment take the same d
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
 from wpmec_sim.config import WpmecConfig
 from wpmec_sim.env import loiter_decision
-from wpmec_sim.physics import DeviceDecision, SlotPlan, UavDecision, WorldState, plan_slot
+from wpmec_sim.physics import (DeviceDecision, DeviceScheduler, ObservedState, UavDecision,
+                               plan_slot)
 
 from .policy import UavPolicy
 
-DeviceScheduler = Callable[[WorldState, SlotPlan, WpmecConfig], DeviceDecision]
+__all__ = ["DeviceScheduler", "DeviceSchedulerRole", "PolicyRole", "SlotDecision",
+           "decide_slot", "round_converged"]
 
 
 @dataclass
@@ -51,9 +52,9 @@ class DeviceSchedulerRole:
 
     def __init__(self, cfg: WpmecConfig, device_scheduler: DeviceScheduler):
         self.cfg, self.device_scheduler = cfg, device_scheduler
-        self.state: WorldState | None = None
+        self.state: ObservedState | None = None
 
-    def start_slot(self, state: WorldState) -> DeviceDecision:
+    def start_slot(self, state: ObservedState) -> DeviceDecision:
         """Round 1: schedule against slot t-1's UAV decision (keep beta, loiter)."""
         self.state = state
         return self.device_scheduler(state, plan_slot(state, loiter_decision(state), self.cfg),
@@ -69,9 +70,9 @@ class PolicyRole:
 
     def __init__(self, cfg: WpmecConfig, policy: UavPolicy):
         self.cfg, self.policy = cfg, policy
-        self.state: WorldState | None = None
+        self.state: ObservedState | None = None
 
-    def start_slot(self, state: WorldState) -> None:
+    def start_slot(self, state: ObservedState) -> None:
         self.state = state
         self.prev_uav, self.prev_tau = loiter_decision(state), None
 
@@ -83,7 +84,7 @@ class PolicyRole:
         return uav, final
 
 
-def decide_slot(state: WorldState, policy: UavPolicy, device_scheduler: DeviceScheduler,
+def decide_slot(state: ObservedState, policy: UavPolicy, device_scheduler: DeviceScheduler,
                 cfg: WpmecConfig) -> SlotDecision:
     """Alternate device scheduling and the UAV policy until converged or max_rounds."""
     device_role, policy_role = DeviceSchedulerRole(cfg, device_scheduler), PolicyRole(cfg, policy)

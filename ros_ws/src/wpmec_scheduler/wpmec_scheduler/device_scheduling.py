@@ -35,33 +35,18 @@ a device harvests only outside its offloading phase even when it has no target U
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from wpmec_sim.config import TAU_RULES
+from wpmec_sim.physics import DeviceDecision, alpha_threshold
+
 OBJECTIVES = ("efficiency", "bits")
-TAU_RULES = ("exact", "theorem3")
 # A constraint counts as met when tau is within TAU_TOL of its bound (see _bounds).
 TAU_TOL = 1e-12
 # Division by zero and overflow to inf are part of the bound arithmetic (see _bounds).
 _QUIET = dict(divide="ignore", invalid="ignore", over="ignore")
 # Stacked in this order: E, p_h, P (the three the constraints use), then R.
 _INPUTS = (("energy", "J"), ("harvest_power", "W"), ("tx_power", "W"), ("rate", "bit/s"))
-
-
-@dataclass(frozen=True)
-class DeviceSchedule:
-    """One slot's device decision for N environments x M devices (see ``schedule_devices``)."""
-    alpha: np.ndarray       # (N, M) int8, 1 = type-1 (offloads in phase 1, harvests in phase 2)
-    tau: np.ndarray         # (N,) float in [0, 1], the share of the slot that is phase 1
-    starved: np.ndarray     # (N, M) bool: no tau in [0, 1] satisfies this device alone
-    n_starved: np.ndarray   # (N,) int
-    infeasible: np.ndarray  # (N,) bool: the non-starved devices share no tau (or not this tau)
-    shortfall: np.ndarray   # (N,) J: sum over non-starved devices of max(0, a tau - b) T
-    lower: np.ndarray       # (N,) joint feasible interval of the non-starved devices for alpha
-    upper: np.ndarray       # (N,) (lower > upper when it is empty)
-    objective: np.ndarray   # (N,) nominal objective at tau: bit/J, or bits for objective='bits'
-    theorem3_differs: np.ndarray  # (N,) bool: Theorem 3 (sign of A) picks the other end
 
 
 # --------------------------------------------------------------------------------------------
@@ -275,14 +260,14 @@ def device_types(energy, device, slot_length: float, *, local: bool = True) -> n
     e = _as_float("energy", energy)
     if e.size and not (e.min() >= 0.0 and e.max() < np.inf):
         _raise_bad("energy", "J", e)
-    p_loc, _, p = _device_powers(device, bool(local))
-    return (e > (p_loc + p) * _slot(slot_length)).astype(np.int8)
+    _device_powers(device, bool(local))   # a clear error for a bad DeviceConfig
+    return (e > alpha_threshold(device, _slot(slot_length), bool(local))).astype(np.int8)
 
 
 def schedule_devices(energy, harvest_power, rate, tx_power, uav_power, device,
                      slot_length: float, *, objective: str = "efficiency", local: bool = True,
                      tau_rule: str = "exact", fixed_tau: float | None = None,
-                     alpha: np.ndarray | None = None) -> DeviceSchedule:
+                     alpha: np.ndarray | None = None) -> DeviceDecision:
     """One slot's device scheduling: alpha and tau for N environments x M devices.
 
     Inputs: ``energy`` (N, M) residual battery J; ``harvest_power`` (N, M) W = eps hhat P0, what a
@@ -331,7 +316,8 @@ def schedule_devices(energy, harvest_power, rate, tx_power, uav_power, device,
             raise ValueError(f"fixed_tau = {fixed_tau!r}: expected None or a number in [0, 1]")
     local = bool(local)
     T = _slot(slot_length)
-    p_loc, b_loc, p_tx = _device_powers(device, local)
+    p_loc, b_loc, _ = _device_powers(device, local)
+    theta = alpha_threshold(device, T, local)   # Theta_s of alpha* (13)
     x, shape = _stack_inputs(energy, harvest_power, rate, tx_power)
     _, n, m = x.shape
     uav = _uav_power(uav_power, n)
@@ -340,19 +326,19 @@ def schedule_devices(energy, harvest_power, rate, tx_power, uav_power, device,
     # the results never hold NaN.
     with np.errstate(**_QUIET):
         if objective == "bits" and al is None:
-            return _scr(x, uav, p_loc, b_loc, p_tx, T, fixed)
-        return _mural(x, uav, al, p_loc, b_loc, p_tx, T, objective, tau_rule, fixed)
+            return _scr(x, uav, p_loc, b_loc, theta, T, fixed, local)
+        return _mural(x, uav, al, p_loc, b_loc, theta, T, objective, tau_rule, fixed, local)
 
 
 # --------------------------------------------------------------------------------------------
 # MURAL: alpha* and tau* (model.md section 6)
 # --------------------------------------------------------------------------------------------
 
-def _mural(x, uav, al, p_loc, b_loc, p_tx, T, objective, tau_rule, fixed):
+def _mural(x, uav, al, p_loc, b_loc, theta, T, objective, tau_rule, fixed, local):
     """The efficiency (or bits) objective for a given or threshold alpha: see schedule_devices."""
     _, n, m = x.shape
     if al is None:
-        al = x[0] > (p_loc + p_tx) * T        # alpha* (13)
+        al = x[0] > theta                     # alpha* (13)
 
     # This alpha's bounds per device, and the joint interval of the non-starved ones.
     lo, hi, terms = _bounds(x, al, p_loc, T)
@@ -392,7 +378,7 @@ def _mural(x, uav, al, p_loc, b_loc, p_tx, T, objective, tau_rule, fixed):
         value = value * T
     else:   # the power is at least the UAVs' (the max only undoes rounding when uav is tiny)
         value = value / np.maximum(C * tau + D, uav)
-    return DeviceSchedule(alpha=al.astype(np.int8), tau=tau, starved=starved,
+    return DeviceDecision(alpha=al.astype(np.int8), tau=tau, local=local, starved=starved,
                           n_starved=starved.sum(-1), infeasible=infeasible, shortfall=shortfall,
                           lower=lower, upper=upper, objective=value, theorem3_differs=differs)
 
@@ -401,7 +387,7 @@ def _mural(x, uav, al, p_loc, b_loc, p_tx, T, objective, tau_rule, fixed):
 # SCR: alpha and tau that maximise the slot's bits (model.md section 8)
 # --------------------------------------------------------------------------------------------
 
-def _scr(x, uav, p_loc, b_loc, p_tx, T, fixed):
+def _scr(x, uav, p_loc, b_loc, theta, T, fixed, local):
     """SCR's device side: maximise sum_m (b_loc + o_m R_m) T over tau and alpha, exactly.
 
     Departure from the original SCR, which learns tau with a DNN: this solves the same problem
@@ -424,7 +410,7 @@ def _scr(x, uav, p_loc, b_loc, p_tx, T, fixed):
     """
     _, n, m = x.shape
     rate = x[3]
-    thr = x[0] > (p_loc + p_tx) * T          # alpha* (13)
+    thr = x[0] > theta                       # alpha* (13)
     lo1, hi1, terms1 = _bounds(x, True, p_loc, T)
     lo2, hi2, terms2 = _bounds(x, False, p_loc, T)
     a1, b1 = _constraints(terms1, True)
@@ -462,7 +448,7 @@ def _scr(x, uav, p_loc, b_loc, p_tx, T, fixed):
     shortfall = np.where(infeasible, T * np.where(ns, excess, 0.0).sum(-1), 0.0)
 
     A, B, _, _ = _abcd(al, x, uav, p_loc, b_loc)
-    return DeviceSchedule(alpha=al.astype(np.int8), tau=tau, starved=starved,
+    return DeviceDecision(alpha=al.astype(np.int8), tau=tau, local=local, starved=starved,
                           n_starved=starved.sum(-1), infeasible=infeasible, shortfall=shortfall,
                           lower=lower, upper=upper, objective=T * (A * tau + B),
                           theorem3_differs=np.zeros(n, dtype=bool))

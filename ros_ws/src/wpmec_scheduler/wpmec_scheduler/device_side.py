@@ -9,14 +9,14 @@ import numpy as np
 
 from wpmec_sim.config import WpmecConfig
 from wpmec_sim.env import FALLBACK_TAU, fallback_device_schedule
-from wpmec_sim.physics import DeviceDecision, SlotPlan, WorldState
+from wpmec_sim.physics import DeviceDecision, DeviceScheduler, ObservedState, SlotPlan
 
 from .device_scheduling import schedule_devices
 
 DEVICE_SIDES = ("mural", "nsd", "oo", "scr", "fallback")
 
 
-def make_device_scheduler(kind: str = "mural"):
+def make_device_scheduler(kind: str = "mural") -> DeviceScheduler:
     """The device side named ``kind`` (one of DEVICE_SIDES) as a DeviceScheduler callable."""
     if kind not in DEVICE_SIDES:
         raise ValueError(f"device side {kind!r}: expected one of {', '.join(DEVICE_SIDES)}")
@@ -25,16 +25,14 @@ def make_device_scheduler(kind: str = "mural"):
     local = kind != "oo"
     objective = "bits" if kind == "scr" else "efficiency"
 
-    def scheduler(state: WorldState, plan: SlotPlan, cfg: WpmecConfig) -> DeviceDecision:
+    def scheduler(state: ObservedState, plan: SlotPlan, cfg: WpmecConfig) -> DeviceDecision:
         extra = {}
         if kind == "nsd":  # no device scheduling: everyone offloads first, tau fixed at 0.5
             extra = dict(fixed_tau=FALLBACK_TAU, alpha=np.ones_like(state.device_energy, np.int8))
-        s = schedule_devices(state.device_energy, plan.harvest_power, plan.rate, plan.tx_power,
-                             plan.uav_power, cfg.device, cfg.world.slot_length,
-                             objective=objective, local=local, tau_rule=cfg.scheduling.tau_rule,
-                             **extra)
-        return DeviceDecision(alpha=s.alpha, tau=s.tau, local=local, n_starved=s.n_starved,
-                              infeasible=s.infeasible)
+        return schedule_devices(state.device_energy, plan.harvest_power, plan.rate,
+                                plan.tx_power, plan.uav_power, cfg.device,
+                                cfg.world.slot_length, objective=objective, local=local,
+                                tau_rule=cfg.scheduling.tau_rule, **extra)
 
     scheduler.kind = kind
     return scheduler

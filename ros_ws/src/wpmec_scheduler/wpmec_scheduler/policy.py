@@ -11,7 +11,7 @@ from typing import Protocol
 import numpy as np
 
 from wpmec_sim.config import WpmecConfig
-from wpmec_sim.physics import DeviceDecision, UavDecision, WorldState
+from wpmec_sim.physics import DeviceDecision, ObservedState, UavDecision
 
 
 class UavPolicy(Protocol):
@@ -20,7 +20,7 @@ class UavPolicy(Protocol):
     def reset(self, num_envs: int, seed: int | None = None) -> None:
         """Start an episode (seeds any randomness)."""
 
-    def act(self, state: WorldState, devices: DeviceDecision, cfg: WpmecConfig,
+    def act(self, state: ObservedState, devices: DeviceDecision, cfg: WpmecConfig,
             round_index: int) -> UavDecision:
         """Beta and waypoints for every UAV of every environment, (N, U) and (N, U, 2)."""
 

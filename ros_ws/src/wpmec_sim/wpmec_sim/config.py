@@ -324,11 +324,16 @@ class UavConfig:
                               f"v* = {self.min_power_speed:.3g} m/s that zeta1/zeta2 imply")
 
 
+#: Which end of the feasible tau interval MURAL takes (model.md section 6): "exact", the sign of
+#: AD - BC (B.7), or "theorem3", the sign of A (the paper's Theorem 3).
+TAU_RULES = ("exact", "theorem3")
+
+
 @dataclass(frozen=True)
 class SchedulingConfig:
     """Device scheduling and the alternation of Algorithm 2 (model.md sections 6, 7)."""
     tau_rule: str = param("exact", "end of the tau interval: exact sign of AD-BC, or Theorem 3 "
-                          "(sign of A)", choices=("exact", "theorem3"))
+                          "(sign of A)", choices=TAU_RULES)
     psi_beta: float = param(0.0, "psi1: stop when at most this many UAVs changed beta", ge=0)
     psi_waypoint: float = param(1.0, "psi2: stop when no waypoint moved more than this", ge=0,
                                 unit="m")

@@ -10,10 +10,10 @@ from wpmec_msgs_py.contract import DeviceDecisionMsg, MetricsMsg, StateMsg, UavD
 from wpmec_msgs_py.schema import METRICS_LABELS
 
 from .config import WpmecConfig
-from .physics import DeviceDecision, UavDecision, WorldState
+from .physics import DeviceDecision, ObservedState, UavDecision
 
 
-def state_to_msg(state: WorldState, cfg: WpmecConfig, env: int = 0) -> StateMsg:
+def state_to_msg(state: ObservedState, cfg: WpmecConfig, env: int = 0) -> StateMsg:
     H = cfg.world.uav_altitude
     dxy, uxy = state.device_xy[env], state.uav_xy[env]
     return StateMsg.from_arrays(
@@ -24,19 +24,17 @@ def state_to_msg(state: WorldState, cfg: WpmecConfig, env: int = 0) -> StateMsg:
         uav_energy=state.uav_energy[env], uav_beta=state.uav_beta[env])
 
 
-def state_from_msg(msg: StateMsg) -> WorldState:
-    """A one-environment WorldState with what the schedulers need (no headings, no AP layout)."""
+def state_from_msg(msg: StateMsg) -> ObservedState:
+    """The one-environment state a scheduler sees, exactly what the message carries."""
     d, u = msg.devices, msg.uavs
-    return WorldState(
+    return ObservedState(
         slot=msg.slot,
         device_xy=np.column_stack([d["x"], d["y"]])[None].astype(float),
-        device_heading=np.zeros((1, msg.M), np.int8),
         device_energy=np.asarray(d["energy"], float)[None],
         ap_gain=np.asarray(d["ap_gain"], float)[None],
         uav_xy=np.column_stack([u["x"], u["y"]])[None].astype(float),
         uav_energy=np.asarray(u["energy"], float)[None],
-        uav_beta=np.asarray(u["beta"], np.int8)[None],
-        ap_xyz=np.zeros((1, 0, 3)))
+        uav_beta=np.asarray(u["beta"], np.int8)[None])
 
 
 def devices_to_msg(d: DeviceDecision, slot: int, round_index: int, final: bool) -> DeviceDecisionMsg:

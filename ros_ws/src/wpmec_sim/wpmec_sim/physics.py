@@ -12,10 +12,11 @@ the efficiency and the energy audit, and moves the devices.
 from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
+from typing import Callable
 
 import numpy as np
 
-from .config import WpmecConfig
+from .config import DeviceConfig, WpmecConfig
 
 # Device headings on the street grid: +x, +y, -x, -y (left turn = +1 mod 4), as lookup tables
 # indexed by heading (one fancy index instead of a chain of np.where on `heading`).
@@ -38,31 +39,47 @@ SHORTFALL_TOLERANCE_J = 1e-9
 
 
 @dataclass
-class WorldState:
-    """The state at the start of a slot, batched: arrays lead with the environment axis N."""
+class ObservedState:
+    """What a scheduler sees of the state at the start of a slot: exactly what /wpmec/state
+    carries (``wpmec_sim.messages``), batched: arrays lead with the environment axis N.
+
+    The device and UAV side (device_scheduling, the policies, the alternation) read only this;
+    the simulator's full ``WorldState`` is one (it adds what only the physics reads)."""
     slot: int                   # index of the next slot to run (0 before the first)
     device_xy: np.ndarray       # (N, M, 2) m, always on a street
-    device_heading: np.ndarray  # (N, M) int8 in 0..3
     device_energy: np.ndarray   # (N, M) J, residual E_m^(t-1,r)
     ap_gain: np.ndarray         # (N, M) hhat_m at the current device positions
     uav_xy: np.ndarray          # (N, U, 2) m, q_u^(t-1) (altitude H)
     uav_energy: np.ndarray      # (N, U) J
     uav_beta: np.ndarray        # (N, U) int8, last slot's (effective) beta
-    ap_xyz: np.ndarray          # (N, N_AP, 3) m
 
     @property
     def num_envs(self) -> int:
         return self.device_energy.shape[0]
 
-    def copy(self) -> "WorldState":
+    def copy(self):
+        """A copy of the same type with every array copied."""
         return replace(self, **{f.name: np.copy(getattr(self, f.name))
                                 for f in fields(self) if f.name != "slot"})
 
-    def select(self, index) -> "WorldState":
+    def select(self, index):
         """The sub-batch of environments ``index`` (an int keeps the batch axis)."""
         idx = [index] if isinstance(index, (int, np.integer)) else index
         return replace(self, **{f.name: np.copy(getattr(self, f.name)[idx])
                                 for f in fields(self) if f.name != "slot"})
+
+
+@dataclass
+class WorldState(ObservedState):
+    """The simulator's full state: the observed part plus what only the physics reads (where
+    the devices walk next and where the APs stand). It stays with the simulator and the
+    headless environment; nothing crosses the wire of it but its ``ObservedState`` fields."""
+    device_heading: np.ndarray  # (N, M) int8 in 0..3
+    ap_xyz: np.ndarray          # (N, N_AP, 3) m
+
+    def view(self) -> ObservedState:
+        """The observed part as its own object (the arrays shared, not copied)."""
+        return ObservedState(**{f.name: getattr(self, f.name) for f in fields(ObservedState)})
 
 
 @dataclass
@@ -72,14 +89,27 @@ class UavDecision:
     waypoint: np.ndarray  # (N, U, 2) m
 
 
-@dataclass
+@dataclass(frozen=True)
 class DeviceDecision:
-    """The device schedule of a slot: alpha per device, tau per environment."""
-    alpha: np.ndarray     # (N, M) 0/1
-    tau: np.ndarray       # (N,) in [0, 1]
+    """The device schedule of a slot: alpha per device, tau per environment.
+
+    The simulator applies alpha, tau and local. ``n_starved`` and ``infeasible`` travel with it
+    on /wpmec/decision/devices; the other fields are what the device scheduler found on the way
+    (``device_scheduling.schedule_devices`` fills them; None where the decision came over the
+    wire or from the fallback)."""
+    alpha: np.ndarray     # (N, M) int8 0/1, 1 = type-1 (offloads in phase 1, harvests in 2)
+    tau: np.ndarray       # (N,) in [0, 1], the share of the slot that is phase 1
     local: bool = True    # False: offloading only (no local computing, the OO baseline)
     n_starved: np.ndarray | None = None    # (N,) devices the scheduler could not satisfy
-    infeasible: np.ndarray | None = None   # (N,) the schedule violates some constraint
+    infeasible: np.ndarray | None = None   # (N,) the non-starved devices share no tau (or
+    #                                        not this tau): the schedule violates a constraint
+    starved: np.ndarray | None = None      # (N, M) bool: no tau in [0, 1] satisfies it alone
+    shortfall: np.ndarray | None = None    # (N,) J: sum over non-starved devices of
+    #                                        max(0, a tau - b) T
+    lower: np.ndarray | None = None        # (N,) joint feasible interval of the non-starved
+    upper: np.ndarray | None = None        # (N,) devices for alpha (lower > upper: empty)
+    objective: np.ndarray | None = None    # (N,) nominal objective at tau: bit/J, or bits
+    theorem3_differs: np.ndarray | None = None  # (N,) bool: Theorem 3 picks the other end
 
 
 @dataclass
@@ -94,6 +124,11 @@ class SlotPlan:
     target: np.ndarray         # (N, M) int, index of that UAV, -1 without one
     tx_power: np.ndarray       # (N, M) W: P_m where the device has a target, else 0
     harvest_power: np.ndarray  # (N, M) W: eps * hhat * P0
+
+
+#: A device side as the environment, the alternation and the nodes call it: the observed state
+#: and the slot's plan (after the UAV decision of the round) -> the round's device decision.
+DeviceScheduler = Callable[[ObservedState, SlotPlan, WpmecConfig], DeviceDecision]
 
 
 @dataclass
@@ -200,8 +235,8 @@ class _Derived:
         self.device_cpu_rate = {True: _c(dev.cpu_frequency / dev.cycles_per_bit), False: _ZERO}
         self.harvest_coefficient = _c(dev.harvest_efficiency * ch.ap_power)
         # Theta_s of (13), with and without local computing.
-        self.alpha_threshold = {
-            local: _c(((p_loc if local else 0.0) + dev.tx_power) * T) for local in (True, False)}
+        self.alpha_threshold = {local: _c(alpha_threshold(dev, T, local))
+                                for local in (True, False)}
         # Mobility.
         self.speed_min = _c(dev.speed_min)
         self.speed_span = _c(dev.speed_max - dev.speed_min)
@@ -265,11 +300,6 @@ def _gain_by_uav(uav_xy, device_xy, cfg):
     return np.divide(k.reference_gain, d2, out=d2)
 
 
-def uav_device_gain(uav_xy, device_xy, cfg: WpmecConfig):
-    """h_mu = xi0 / (H^2 + ||q_u - q_m||^2) (2), shape (N, M, U)."""
-    return np.ascontiguousarray(_gain_by_uav(uav_xy, device_xy, cfg).transpose(1, 2, 0))
-
-
 def uplink_rate(gain, cfg: WpmecConfig):
     """R = B log2(1 + P_m h / delta^2)."""
     k = _derived(cfg)
@@ -331,7 +361,7 @@ def _clip_to_area(xy, side):
     return np.minimum(xy, side, out=xy)
 
 
-def plan_slot(state: WorldState, decision: UavDecision, cfg: WpmecConfig) -> SlotPlan:
+def plan_slot(state: ObservedState, decision: UavDecision, cfg: WpmecConfig) -> SlotPlan:
     """Fly the UAVs to their (clamped) waypoints and compute the slot's channels and powers."""
     k = _derived(cfg)
     beta = np.asarray(decision.beta, dtype=np.int8)
@@ -377,7 +407,22 @@ def _device_links(device_xy, uav_xy, beta, cfg, with_target=True):
 
 def apply_slot(state: WorldState, plan: SlotPlan, devices: DeviceDecision, cfg: WpmecConfig,
                rngs: list[np.random.Generator]) -> tuple[WorldState, SlotRecord]:
-    """Run one slot (steps 3-6 of model.md section 5) and return the next state and the record.
+    """Run one slot (steps 3-6 of model.md section 5) and return the next state and the record:
+    the accounting (``account_slot``), then the devices walk on and see the APs anew."""
+    record, device_energy, uav_energy = account_slot(state, plan, devices, cfg)
+    device_xy, heading = move_devices(state.device_xy, state.device_heading, cfg, rngs)
+    nxt = WorldState(slot=state.slot + 1, device_xy=device_xy, device_heading=heading,
+                     device_energy=device_energy, ap_gain=ap_gain(device_xy, state.ap_xyz, cfg),
+                     uav_xy=plan.uav_xy, uav_energy=uav_energy, uav_beta=record.beta,
+                     ap_xyz=state.ap_xyz)
+    return nxt, record
+
+
+def account_slot(state: ObservedState, plan: SlotPlan, devices: DeviceDecision,
+                 cfg: WpmecConfig) -> tuple[SlotRecord, np.ndarray, np.ndarray]:
+    """The slot's accounting (steps 3-5 of model.md section 5): the record and the batteries
+    after it, devices (N, M) and UAVs (N, U). It reads only the observed state, so a recorded
+    /wpmec/state can be re-run (``wpmec bag compare``).
 
     The simulator is the ground truth: whatever it was told, energy causality holds. A UAV asked
     to serve that cannot pay for flight + computing is forced to charge (a violation of (10c)).
@@ -491,13 +536,7 @@ def apply_slot(state: WorldState, plan: SlotPlan, devices: DeviceDecision, cfg: 
         tau=tau.copy(), n_type1_devices=n_t1, n_type2_devices=m - n_t1,
         n_type1_uavs=u_t1, n_type2_uavs=n_uav - u_t1, audit_error=audit,
         beta=beta, uav_xy=plan.uav_xy)
-
-    device_xy, heading = move_devices(state.device_xy, state.device_heading, cfg, rngs)
-    nxt = WorldState(slot=state.slot + 1, device_xy=device_xy, device_heading=heading,
-                     device_energy=energy, ap_gain=ap_gain(device_xy, state.ap_xyz, cfg),
-                     uav_xy=plan.uav_xy, uav_energy=uav_after, uav_beta=beta,
-                     ap_xyz=state.ap_xyz)
-    return nxt, record
+    return record, energy, uav_after
 
 
 # --------------------------------------------------------------------------------------------
@@ -598,6 +637,16 @@ def initial_state(cfg: WpmecConfig, seeds: list[int]) -> tuple[WorldState, list]
     return state, rngs
 
 
+def alpha_threshold(device: DeviceConfig, slot_length: float, local: bool = True) -> float:
+    """Theta_s of (13) in J: a device is type-1 (alpha* = 1) iff its residual energy E exceeds
+    Theta_s = (k f^3 + P) T, the energy of a whole slot of local computing and transmitting at
+    the configured P_m (not the per-slot tx_power, which is 0 without a target UAV); offloading
+    only (``local=False``, OO): Theta_s = P T. The one formula of Theta_s (threshold_alpha and
+    ``device_scheduling`` use it)."""
+    p_loc = float(device.energy_coefficient) * float(device.cpu_frequency) ** 3 if local else 0.0
+    return (p_loc + float(device.tx_power)) * float(slot_length)
+
+
 def threshold_alpha(energy, cfg: WpmecConfig, local: bool = True):
-    """alpha* = 1 iff E > Theta_s = (k f^3 + P) T (13) — also the simulator's fallback."""
+    """alpha* = 1 iff E > Theta_s (13, ``alpha_threshold``) — also the simulator's fallback."""
     return (energy > _derived(cfg).alpha_threshold[bool(local)]).astype(np.int8)
