@@ -16,16 +16,16 @@ from typing import Callable
 import numpy as np
 
 from .config import WpmecConfig, validate
-from .physics import (DeviceDecision, SlotPlan, SlotRecord, UavDecision, WorldState,
-                      apply_slot, initial_state, plan_slot, threshold_alpha)
-
-DeviceScheduler = Callable[[WorldState, SlotPlan, WpmecConfig], DeviceDecision]
+from .physics import (DeviceDecision, DeviceScheduler, ObservedState, SlotPlan,
+                      SlotRecord, UavDecision, WorldState, apply_slot, initial_state, plan_slot,
+                      threshold_alpha)
 ObservationEncoder = Callable[[WorldState, WpmecConfig], np.ndarray]
 
 FALLBACK_TAU = 0.5
 
 
-def fallback_device_schedule(state: WorldState, plan: SlotPlan, cfg: WpmecConfig) -> DeviceDecision:
+def fallback_device_schedule(state: ObservedState, plan: SlotPlan,
+                             cfg: WpmecConfig) -> DeviceDecision:
     """Threshold alpha* (13) and tau = 0.5: what the simulator applies when no schedule comes."""
     tau = np.empty(state.num_envs)
     tau.fill(FALLBACK_TAU)   # np.full, without its Python-level overhead
@@ -43,7 +43,7 @@ def own_state_observation(state: WorldState, cfg: WpmecConfig) -> np.ndarray:
     return obs
 
 
-def loiter_decision(state: WorldState) -> UavDecision:
+def loiter_decision(state: ObservedState) -> UavDecision:
     """Keep the last beta and stay where you are (a fixed wing loiters at v*)."""
     return UavDecision(beta=state.uav_beta.copy(), waypoint=state.uav_xy.copy())
 
