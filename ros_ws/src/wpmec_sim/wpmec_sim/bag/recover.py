@@ -245,10 +245,10 @@ class _Recovery:
         if cid in self.topic_of:
             return self.topic_of[cid]
         ch = self.channels.get(cid)
-        topic = None
         if ch is None:
             return None            # not cached: a definition may still turn up
-        elif ch.message_encoding != 'cdr':
+        topic = None
+        if ch.message_encoding != 'cdr':
             self.report.problems.append(f'channel {ch.topic}: encoding {ch.message_encoding!r} '
                                         f'is not cdr; its messages are dropped')
         elif ch.schema_id not in self.schemas:
@@ -263,6 +263,7 @@ class _Recovery:
                                          schema_text=bytes(s.data).decode('utf-8'),
                                          schema_encoding=s.encoding or 'ros2msg')
                 topic = ch.topic
+                self.report.messages_per_topic.setdefault(topic, 0)
             except (BagError, UnicodeDecodeError) as exc:
                 self.report.problems.append(f'channel {ch.topic}: {exc}; its messages are '
                                             f'dropped')
@@ -271,7 +272,7 @@ class _Recovery:
 
     def _put(self, topic: str, seq: int, log_time: int, pub: int, data: bytes) -> None:
         self._writer().write(topic, data, log_time, pub, sequence=seq)
-        self.report.messages_per_topic[topic] = self.report.messages_per_topic.get(topic, 0) + 1
+        self.report.messages_per_topic[topic] += 1
         self.report.message_count += 1
 
     def message(self, body: bytes | memoryview) -> None:
@@ -403,6 +404,7 @@ class _Recovery:
             self._gap(f, pos, summary.data_end)
 
     def _gap(self, f: BinaryIO, a: int, b: int) -> None:
+        """The records in bytes a..b between indexed chunks, used only if they fill it."""
         f.seek(a)
         data = f.read(b - a)
         records, pos = [], 0
@@ -410,8 +412,8 @@ class _Recovery:
             op, length = _REC.unpack_from(data, pos) if pos + 9 <= len(data) else (0, 0)
             if not _valid_opcode(op) or pos + 9 + length > len(data) or \
                     (op == _OP['data_end'] and pos + 9 + length != len(data)):
-                what = 'the next chunk' if b < (self.summary.data_end if self.summary else b) \
-                    else 'the end of the data section'
+                what = 'the next chunk' if b < self.summary.data_end else \
+                    'the end of the data section'
                 self.report.problems.append(
                     f'{self.path.name}: record at byte {a + pos} (opcode {op:#x}, {length} '
                     f'bytes) is damaged; bytes {a}..{b} skipped to {what} at byte {b} (chunk '
@@ -446,6 +448,7 @@ class _Recovery:
             rep.bytes_discarded += 9 + len(body)
 
     def _indexed_chunk(self, f: BinaryIO, pos: int, ci: ChunkIndex) -> None:
+        """The chunk at ``pos``, ``ci.chunk_length`` bytes whatever its length field says."""
         f.seek(pos)
         op, length = _REC.unpack(f.read(9))
         if op != _OP['chunk'] or 9 + length != ci.chunk_length:
@@ -492,6 +495,7 @@ class _Recovery:
             try:
                 self._writer().add_topic(t['name'], t['type'], t['qos'], t['hash'] or None)
                 topic = t['name']
+                self.report.messages_per_topic.setdefault(topic, 0)
                 self.report.problems.append(
                     f'{self.path.name}: channel {cid} ({topic}, {t["type"]}): its channel and '
                     f'schema records were lost; taken from {source} and the installed '
