@@ -1,11 +1,20 @@
-"""What the device-scheduler and policy nodes share: the scenario parameters and sim time."""
+"""What the device-scheduler and policy nodes share: the scenario parameters and sim time, and
+``DecisionNode``, which carries a protocol's answers (protocols.py) to the graph."""
 from __future__ import annotations
 
 from rclpy.parameter import Parameter
+from wpmec_msgs_py import topics as T
+from wpmec_msgs_py.contract import DeviceDecisionMsg, InputGuard, StateMsg, UavDecisionMsg
 
-from wpmec_sim.config import WpmecConfig
-from wpmec_sim.node_main import run_node  # noqa: F401  (the nodes' main)
+from wpmec_sim.config import WpmecConfig, validate
+from wpmec_sim.node_main import CountingPublisher, WpmecNode, run_node  # noqa: F401
 from wpmec_sim.ros_params import declare_dataclass, read_dataclass
+
+from .protocols import Answer, Drop, Publish
+
+# The topic each contract message travels on (a dropped message is counted on its own topic).
+_TOPIC_OF = {StateMsg: T.STATE, DeviceDecisionMsg: T.DEVICE_DECISION,
+             UavDecisionMsg: T.UAV_DECISION}
 
 
 def declare_scenario(node) -> WpmecConfig:
@@ -19,10 +28,33 @@ def declare_scenario(node) -> WpmecConfig:
 
 def declare_node(node, params_cls, prefix: str):
     """The scenario and the node's own parameters (``prefix`` + field), both validated."""
-    from wpmec_sim.config import validate
-    from wpmec_sim.ros_params import declare_dataclass, read_dataclass
     cfg = declare_scenario(node)
     declare_dataclass(node, params_cls, prefix)
     params = read_dataclass(node, params_cls, prefix)
     validate(params)
     return cfg, params
+
+
+class DecisionNode(WpmecNode):
+    """A decision node: the scenario and its own parameters, an InputGuard, the publisher of its
+    decision topic (``pub``, created by the node once its protocol exists), and ``carry_out``
+    for the protocol's answers."""
+
+    def __init__(self, name: str, params_cls, prefix: str):
+        super().__init__(name)
+        self.cfg, self.params = declare_node(self, params_cls, prefix)
+        self.slot_length = self.cfg.world.slot_length
+        self.guard = InputGuard(self.get_logger())
+        self.pub: CountingPublisher | None = None
+
+    def subscribe(self, name: str, callback) -> None:
+        """Subscribe ``callback`` to the registry topic ``name`` (its type, subscriber QoS)."""
+        t = T.topic(name)
+        self.create_subscription(t.msg_class, t.name, callback, t.subscriber_qos)
+
+    def carry_out(self, answer: Answer) -> None:
+        """Publish the answer's message, or count its drop on the dropped message's topic."""
+        if isinstance(answer, Publish):
+            self.pub.publish(answer.message.to_msg(self.slot_length))
+        elif isinstance(answer, Drop):
+            self.guard.count(_TOPIC_OF[type(answer.message)], answer.reason, answer.detail)

@@ -23,14 +23,13 @@ from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
-from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from wpmec_msgs_py import topics as T
 from wpmec_msgs_py.tables import stamp_to_slot
 
 from .config import ConfigError, param, validate
 from .faults import FaultModel, FaultParams
-from .node_main import run_node
+from .node_main import WpmecNode, run_node
 from .ros_params import declare_dataclass, read_dataclass
 
 DECISION_TOPICS = (T.DEVICE_DECISION, T.UAV_DECISION)
@@ -46,7 +45,7 @@ class InjectorParams:
     summary_path: str = param("", "write what was relayed, dropped and delayed here at exit")
 
 
-class FaultInjectorNode(Node):
+class FaultInjectorNode(WpmecNode):
     def __init__(self):
         super().__init__("fault_injector")
         declare_dataclass(self, FaultParams)

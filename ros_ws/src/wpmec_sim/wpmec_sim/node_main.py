@@ -1,4 +1,5 @@
-"""The main() of every wpmec node: init, spin, report what was dropped and published, shut down.
+"""The main() of every wpmec node: init, spin, report what was dropped and published, shut down;
+and ``WpmecNode``, the base that declares what it needs of a node.
 
 SIGINT and SIGTERM are taken by ``StopRequest``, not by rclpy's handler: the main loop sees the
 request within ``POLL_S`` and stops in order (the node's ``at_exit``, the exit
@@ -15,10 +16,16 @@ import os
 import signal
 import sys
 import threading
+from collections import Counter
+from typing import Callable
 
 import rclpy
+import rclpy.task
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from wpmec_msgs_py import topics as T
+from wpmec_msgs_py.contract import InputGuard
 
 from .config import ConfigError
 
@@ -84,67 +91,123 @@ class StopRequest:
         os._exit(self.exit_code)
 
 
-def spin_until_stopped(node, stop: StopRequest) -> None:
+class NodeFailure(Exception):
+    """An error that ends a node with exit code 1 and one line naming it, no traceback (the
+    recorder's bag errors)."""
+
+
+class CountingPublisher:
+    """A publisher that counts what it publishes into its node's ``published`` (by the topic it
+    publishes on, after remapping)."""
+
+    def __init__(self, publisher, counts: Counter):
+        self._publisher, self._counts = publisher, counts
+        self._topic = publisher.topic_name
+        counts[self._topic] += 0    # listed at exit even when nothing was sent
+
+    def publish(self, msg) -> None:
+        self._publisher.publish(msg)
+        self._counts[self._topic] += 1
+
+    def __getattr__(self, name):
+        return getattr(self._publisher, name)
+
+
+class WpmecNode(Node):
+    """What ``run_node`` needs of a node, declared: every wpmec node is one.
+
+    ``guard``: the node's InputGuard (None: it decodes no input), its drops are reported at
+    exit. ``published``: messages sent per topic, reported at exit; ``publisher`` creates the
+    publishers that count into it. ``done``: a future the node sets when its work is done (the
+    simulator after its last slot; None: run until stopped). ``run`` is the main loop,
+    ``flush`` what follows a done node's loop, ``at_exit`` what the node does once its loop has
+    ended, however it ended (not timed; a NodeFailure there ends the process with 1)."""
+
+    def __init__(self, name: str):
+        super().__init__(name)
+        self.guard: InputGuard | None = None
+        self.published: Counter[str] = Counter()
+        self.done: rclpy.task.Future | None = None
+
+    def publisher(self, name: str) -> CountingPublisher:
+        """A counting publisher on the registry topic ``name`` with its type and QoS."""
+        t = T.topic(name)
+        return CountingPublisher(self.create_publisher(t.msg_class, t.name, t.qos),
+                                 self.published)
+
+    def run(self, stop: StopRequest) -> None:
+        """The main loop: until a stop signal, the context's shutdown or ``done``."""
+        spin_until_stopped(self, stop)
+
+    def flush(self) -> None:
+        """After the loop of a node that is done: hand what it just published over."""
+
+    def at_exit(self) -> None:
+        """After the main loop, before the exit report."""
+
+
+def spin_until_stopped(node: WpmecNode, stop: StopRequest) -> None:
     """Run the node's callbacks until a stop signal, the context's shutdown, or, for a node with
-    a ``done`` future (the simulator), until it is done; then ``node.flush()`` if it has one.
+    a ``done`` future (the simulator), until it is done; then ``node.flush()``.
     (Not rclpy.spin_until_future_complete: the rclpy of Jazzy adds a done-callback to the
     future on every spin, ros2/rclpy#1371, which grew the simulator ~1.6 KB a slot in the
     20,000-slot soak.)"""
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    done = getattr(node, "done", None)
+    done = node.done
     try:
         while not stop.requested.is_set() and rclpy.ok() and not (done and done.done()):
             executor.spin_once(timeout_sec=POLL_S)
     finally:
         executor.remove_node(node)
-    if done is not None and done.done() and hasattr(node, "flush"):
+    if done is not None and done.done():
         node.flush()
 
 
-def run_node(factory, name: str, args=None) -> None:
-    """rclpy.init, build the node, spin it until done or SIGINT/SIGTERM, report at exit, always
-    try_shutdown. An invalid parameter ends the process with one line and exit code 2."""
+def run_node(factory: Callable[[], WpmecNode], name: str, args=None) -> None:
+    """rclpy.init, build the node, run its main loop until done or SIGINT/SIGTERM, ``at_exit``,
+    report at exit, always try_shutdown. An invalid parameter ends the process with one line and
+    exit code 2, a NodeFailure with one line and 1."""
     stop = StopRequest(name)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
-    clean = False   # ended as asked (done, a signal); not by an exception
+    code = None     # None: ended by an unexpected exception (it propagates, exit code 1)
     try:
         node = factory()
-        spin_until_stopped(node, stop)
-        clean = True
+        node.run(stop)
+        code = 0
     except ConfigError as exc:
         print(f"{name}: invalid parameter: {exc}", file=sys.stderr)
-        stop.exit_code = 2
-        sys.exit(2)
+        code = 2
+    except NodeFailure as exc:
+        print(f"{name}: {exc}", file=sys.stderr)
+        code = 1
     except ExternalShutdownException:   # (no KeyboardInterrupt: StopRequest takes SIGINT)
-        clean = True
+        code = 0
     finally:
         stop.left_loop()
         if node is not None:
-            at_exit = getattr(node, "at_exit", None)
-            if at_exit is not None:
-                at_exit()
-            log_drops(node)
-        if clean:
-            stop.exit_code = 0
+            try:
+                node.at_exit()
+            except NodeFailure as exc:
+                print(f"{name}: {exc}", file=sys.stderr)
+                code = 1
+            report_exit(node)
+        stop.exit_code = 1 if code is None else code
         stop.teardown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+    if code:
+        sys.exit(code)
 
 
-def log_drops(node) -> None:
+def report_exit(node: WpmecNode) -> None:
     """At exit, one line with the malformed/stale messages the node dropped, per topic, and one
-    per topic it published on: ``node.published`` is a count for its one publisher
-    ``node.pub`` or a mapping topic -> count."""
+    per topic it published on."""
     # print, not the logger: the context may already be shut down after SIGINT
-    guard = getattr(node, "guard", None)
-    if guard is not None:
-        print(f"[{node.get_name()}] dropped messages: {guard.total} {guard.summary()}",
-              flush=True)
-    published = getattr(node, "published", None)
-    if isinstance(published, int):
-        published = {node.pub.topic_name: published}
-    for topic, n in (published or {}).items():
+    if node.guard is not None:
+        print(f"[{node.get_name()}] dropped messages: {node.guard.total} "
+              f"{node.guard.summary()}", flush=True)
+    for topic, n in node.published.items():
         print(f"[{node.get_name()}] published {n} messages on {topic}", flush=True)

@@ -41,23 +41,20 @@ Without a restart, ``wpmec bag recover <bag_dir>`` gets back every completed chu
 """
 from __future__ import annotations
 
-import sys
 import time
 from collections import Counter
 from dataclasses import dataclass
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.qos import QoSProfile
-from rclpy.signals import SignalHandlerOptions
 from wpmec_msgs_py import topics as T
 from wpmec_msgs_py.topics import QOS_DEPTH
 
 from .bag import BagError, qos_from_endpoints, type_hash
 from .bag.resume import digest, resume_bag
 from .config import ConfigError, param
-from .node_main import StopRequest
+from .node_main import NodeFailure, StopRequest, WpmecNode, run_node
 from .ros_params import declare_dataclass, read_dataclass
 
 __all__ = ['RecorderParams', 'RecorderNode', 'resolve_topics', 'reader_qos', 'main']
@@ -133,7 +130,7 @@ def default_bag_dir() -> str:
     return time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
 
 
-class RecorderNode(Node):
+class RecorderNode(WpmecNode):
     def __init__(self):
         super().__init__(T.RECORDER)
         declare_dataclass(self, RecorderParams)
@@ -248,7 +245,43 @@ class RecorderNode(Node):
             if self.writer.pending_message_count:
                 self.writer.flush()
 
-    # -- closing --------------------------------------------------------------------------------
+    # -- the main loop and closing --------------------------------------------------------------
+    def run(self, stop: StopRequest) -> None:
+        """Poll every topic until a stop signal, then drain what is still arriving (not timed:
+        StopRequest.left_loop). rclpy's own SIGINT handling would shut the context down at once,
+        and what has arrived but not been taken yet would be lost."""
+        executor = SingleThreadedExecutor()
+        executor.add_node(self)
+        period = self.params.poll_period
+        next_spin = 0.0
+        try:
+            while not stop.requested.is_set() and rclpy.ok():
+                if not self.poll():
+                    time.sleep(period)
+                now = time.monotonic()
+                self.flush_if_due(now)
+                if now >= next_spin:     # discovery of new publishers, parameter services
+                    self._discover()
+                    executor.spin_once(timeout_sec=0)
+                    next_spin = now + 0.1
+            stop.left_loop()
+            drain, stopped = self.params.drain_s, time.monotonic()
+            end = stopped + 10 * drain
+            while time.monotonic() < end and \
+                    time.monotonic() - max(stopped, self.last_receive) < drain:
+                if not self.poll():
+                    time.sleep(min(period, drain))
+            self.poll()
+        except BagError as exc:
+            raise NodeFailure(str(exc)) from None
+
+    def at_exit(self) -> None:
+        """Close the bag, however the loop ended."""
+        try:
+            self.close()
+        except BagError as exc:
+            raise NodeFailure(f"closing the bag failed: {exc}") from None
+
     def close(self) -> None:
         if not self.writer.closed:
             self.writer.close()
@@ -259,59 +292,7 @@ class RecorderNode(Node):
 
 
 def main(args=None):
-    # Our own SIGINT/SIGTERM handling (node_main.StopRequest): rclpy's would shut the context
-    # down at once, and what has arrived but not been taken yet would be lost; here the
-    # recorder drains, then closes the bag, and only the teardown after that is timed.
-    stop = StopRequest("recorder")
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    code = 0
-    clean = False
-    try:
-        node = RecorderNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        period = node.params.poll_period
-        next_spin = 0.0
-        while not stop.requested.is_set() and rclpy.ok():
-            if not node.poll():
-                time.sleep(period)
-            now = time.monotonic()
-            node.flush_if_due(now)
-            if now >= next_spin:     # discovery of new publishers, parameter services
-                node._discover()
-                executor.spin_once(timeout_sec=0)
-                next_spin = now + 0.1
-        stop.left_loop()
-        drain, stopped = node.params.drain_s, time.monotonic()
-        end = stopped + 10 * drain
-        while time.monotonic() < end and \
-                time.monotonic() - max(stopped, node.last_receive) < drain:
-            if not node.poll():
-                time.sleep(min(period, drain))
-        node.poll()
-        clean = True
-    except ConfigError as exc:
-        print(f"recorder: invalid parameter: {exc}", file=sys.stderr)
-        code = 2
-    except BagError as exc:
-        print(f"recorder: {exc}", file=sys.stderr)
-        code = 1
-    finally:
-        stop.left_loop()
-        if node is not None:
-            try:
-                node.close()
-            except BagError as exc:
-                print(f"recorder: closing the bag failed: {exc}", file=sys.stderr)
-                code = 1
-        stop.exit_code = code if clean or code else 1
-        stop.teardown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    if code:
-        sys.exit(code)
+    run_node(RecorderNode, "recorder", args)
 
 
 if __name__ == "__main__":

@@ -11,15 +11,13 @@ from __future__ import annotations
 import json
 import os
 import time
-from collections import Counter, deque
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import rclpy
 import rclpy.task
 from rclpy.duration import Duration
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from wpmec_msgs_py import topics as T
 from wpmec_msgs_py.contract import DeviceDecisionMsg, InputGuard, UavDecisionMsg
@@ -28,13 +26,12 @@ from wpmec_msgs_py.tables import slot_to_stamp
 from wpmec_msgs_py.viz import scene_markers_cdr, uav_path_cdr
 
 from .checkpoint import CheckpointError, CheckpointWriter, iter_slot_journal, load_checkpoint
-from .config import ConfigError, WpmecConfig, param, to_dict
+from .config import ConfigError, WpmecConfig, param, to_dict, validate
 from .messages import devices_from_msg, metrics_to_msg, state_to_msg, uav_from_msg
 from .metrics import summarize
-from .node_main import run_node
+from .node_main import CountingPublisher, WpmecNode, run_node
 from .ros_params import declare_dataclass, read_dataclass
 from .slot_coordinator import SlotCoordinator
-
 
 
 @dataclass(frozen=True)
@@ -57,21 +54,20 @@ class SimulatorParams:
     visualization: bool = param(True, "publish /wpmec/markers and /wpmec/path/uav_<u>")
 
 
-class SimulatorNode(Node):
+class SimulatorNode(WpmecNode):
     def __init__(self):
         super().__init__("simulator")
         declare_dataclass(self, WpmecConfig)
         declare_dataclass(self, SimulatorParams, "sim.")
         self.cfg: WpmecConfig = read_dataclass(self, WpmecConfig)
         self.params: SimulatorParams = read_dataclass(self, SimulatorParams, "sim.")
-        from .config import validate
         validate(self.params)
         # every message this scenario publishes must be of a size known to arrive (sizes.py)
         try:
             check_config(self.cfg, visualization=self.params.visualization)
         except MessageTooLarge as exc:
             raise ConfigError(str(exc)) from None
-        self.T = self.cfg.world.slot_length
+        self.slot_length = self.cfg.world.slot_length
         self.core = SlotCoordinator(self.cfg, self.cfg.world.seed)
         self.guard = InputGuard(self.get_logger())
         # Per-slot metrics for the summary at exit: in memory, or, with a checkpoint, only in
@@ -80,14 +76,10 @@ class SimulatorNode(Node):
         self.slots_done = 0
         self.done = rclpy.task.Future()
         self.checkpoint = self._resume() if self.params.checkpoint else None
-        self.published: Counter[str] = Counter()  # messages per topic, for the summary
-        self._counted: dict[str, _CountingPublisher] = {}
+        self._counted: dict[str, CountingPublisher] = {}   # by registry topic name
 
         def pub(name):
-            t = T.topic(name)
-            p = _CountingPublisher(self.create_publisher(t.msg_class, t.name, t.qos), t.name,
-                                   self.published)
-            self._counted[t.name] = p
+            self._counted[name] = p = self.publisher(name)
             return p
         self.state_pub = pub(T.STATE)
         self.metrics_pub = pub(T.METRICS)
@@ -101,9 +93,10 @@ class SimulatorNode(Node):
             t = T.topic(name)
             self.create_subscription(t.msg_class, t.name, cb, t.subscriber_qos)
 
-        period = self.T / self.params.rate if self.params.rate > 0 else None
+        period = self.slot_length / self.params.rate if self.params.rate > 0 else None
         self.deadline = self.params.decision_timeout if period is None else min(
             self.params.decision_timeout, 0.9 * period)
+        self.running = False        # slots run (the start-up wait is over)
         self.slot_open = False
         self.slot_started = 0.0
         self._startup_begin = time.monotonic()
@@ -176,19 +169,19 @@ class SimulatorNode(Node):
 
     # -- the slot loop ------------------------------------------------------------------------
     def _on_pace(self):
-        if getattr(self, "running", False) and not self.slot_open and not self.done.done():
+        if self.running and not self.slot_open and not self.done.done():
             self._begin_slot()
 
     def _begin_slot(self):
         state = self.core.begin_slot()
-        stamp = slot_to_stamp(state.slot, self.T)
+        stamp = slot_to_stamp(state.slot, self.slot_length)
         self.clock_pub.publish(Clock(clock=stamp))
-        self.state_pub.publish(state_to_msg(state, self.cfg).to_msg(self.T))
+        self.state_pub.publish(state_to_msg(state, self.cfg).to_msg(self.slot_length))
         self.slot_open = True
         self.slot_started = time.monotonic()
 
     def _on_devices(self, msg):
-        m = self.guard.accept(T.DEVICE_DECISION, DeviceDecisionMsg.from_msg, msg, self.T,
+        m = self.guard.accept(T.DEVICE_DECISION, DeviceDecisionMsg.from_msg, msg, self.slot_length,
                               M=self.cfg.world.num_devices)
         if m is None:
             return
@@ -196,7 +189,7 @@ class SimulatorNode(Node):
         self._after_offer(T.DEVICE_DECISION, reason)
 
     def _on_uavs(self, msg):
-        m = self.guard.accept(T.UAV_DECISION, UavDecisionMsg.from_msg, msg, self.T,
+        m = self.guard.accept(T.UAV_DECISION, UavDecisionMsg.from_msg, msg, self.slot_length,
                               U=self.cfg.world.num_uavs)
         if m is None:
             return
@@ -240,7 +233,7 @@ class SimulatorNode(Node):
         # The scene and the paths are written as CDR bytes with numpy (viz.*_cdr): built as
         # message objects they cost more than the physics at large M or U.
         state = self.core.state
-        stamp = slot_to_stamp(out.record.slot, self.T)
+        stamp = slot_to_stamp(out.record.slot, self.slot_length)
         H = self.cfg.world.uav_altitude
         uav_xyz = np.column_stack([state.uav_xy[0], np.full(state.uav_xy.shape[1], H)])
         self.marker_pub.publish(scene_markers_cdr(
@@ -271,43 +264,19 @@ class SimulatorNode(Node):
     def write_summary(self):
         if not self.params.summary_path:
             return
+        if self.checkpoint is None:
+            per_slot = self.slot_metrics
+        else:   # the journal has every slot, those before a restart included
+            per_slot = [json.loads(line) for line in iter_slot_journal(self.params.checkpoint)]
+        doc = {"mode": "graph", "config": to_dict(self.cfg), "summary": summarize(per_slot),
+               "dropped_messages": self.guard.summary(), "published": dict(self.published),
+               "per_slot": per_slot}
         path = Path(self.params.summary_path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        if self.checkpoint is None:
-            summary = summarize(self.slot_metrics)
-
-            def per_slot_json():
-                return (json.dumps(m) for m in self.slot_metrics)
-        else:   # from the journal, one slot at a time (20,000 slots held whole took ~190 MB)
-            summary = summarize(json.loads(line)
-                                for line in iter_slot_journal(self.params.checkpoint))
-
-            def per_slot_json():
-                return iter_slot_journal(self.params.checkpoint)
-        head = {"mode": "graph", "config": to_dict(self.cfg), "summary": summary,
-                "dropped_messages": self.guard.summary(), "published": dict(self.published)}
-        text = json.dumps(head, indent=1)
         tmp = path.with_name(path.name + ".tmp")
         with tmp.open("w", encoding="utf-8") as f:
-            f.write(text[:-2] + ',\n "per_slot": [')   # text ends with "\n}"
-            for i, line in enumerate(per_slot_json()):
-                f.write(("\n  " if i == 0 else ",\n  ") + line)
-            f.write("\n ]\n}\n")
+            json.dump(doc, f, indent=1)
         os.replace(tmp, path)
-
-
-class _CountingPublisher:
-    """A publisher that counts what it publishes (into a shared Counter, by topic)."""
-
-    def __init__(self, publisher, topic: str, counter: Counter):
-        self._publisher, self._topic, self._counter = publisher, topic, counter
-
-    def publish(self, msg) -> None:
-        self._publisher.publish(msg)
-        self._counter[self._topic] += 1
-
-    def __getattr__(self, name):
-        return getattr(self._publisher, name)
 
 
 def main(args=None):
