@@ -274,8 +274,8 @@ class SimulatorNode(WpmecNode):
         path = Path(self.params.summary_path)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp")
-        with tmp.open("w", encoding="utf-8") as f:
-            json.dump(doc, f, indent=1)
+        # unindented, json.dumps runs in C: 20,000 slots in 2 s here, indented (Python) in 10 s
+        tmp.write_text(json.dumps(doc), encoding="utf-8")
         os.replace(tmp, path)
 
 
