@@ -21,6 +21,7 @@ def test_experiments_quick_writes_csv_plots_and_table(tmp_path):
         assert (out / name).stat().st_size > 10_000
     table = (out / "results.md").read_text()
     assert "average efficiency (Mbit/J) vs world.num_devices" in table
+    assert "**Targets of the learned UAV side (MURAL) at every point**" in table
     # A second run reuses the cache: every run is found, none recomputed (files untouched).
     cached = {f: f.stat().st_mtime_ns for f in (out / "cache").glob("*.json")}
     readme = tmp_path / "README.md"
@@ -35,7 +36,9 @@ def test_experiments_quick_writes_csv_plots_and_table(tmp_path):
     assert list(csv.DictReader((out / "runs.csv").open())) == rows
     text = readme.read_text()   # the README's Results block is what the run produced
     assert "stale" not in text and text.startswith("intro\n") and text.endswith("rest\n")
-    assert "exp/sweep_devices.png" in text and "average efficiency (Mbit/J)" in text
+    assert "exp/sweep_devices.png" in text and "exp/results.md" in text
+    assert "| algorithm | efficiency (Mbit/J) |" in text and "| lookahead |" in text
+    assert "Targets of the learned UAV side met at" in text
 
 
 def test_experiments_refuses_unknown_algorithm(tmp_path):

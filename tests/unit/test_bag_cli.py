@@ -13,7 +13,7 @@ from wpmec_bringup.cli import bag as bag_command
 from wpmec_scheduler.algorithms import make_algorithm
 from wpmec_scheduler.alternation import decide_slot
 from wpmec_bringup.cli import build_parser
-from wpmec_sim.bag import BagError, BagWriter, open_bag
+from wpmec_sim.bag import BagError, BagWriter, message_slot, open_bag
 from wpmec_sim.config import make_config, to_dict
 from wpmec_sim.messages import devices_to_msg, metrics_to_msg, state_to_msg, uav_to_msg
 from wpmec_sim.metrics import slot_metrics
@@ -84,10 +84,10 @@ def test_message_slot_of_every_wpmec_type(tmp_path):
     bag = write_bag(tmp_path / "b", play_slots(4))
     seen = {}
     for m in bag.messages():
-        seen.setdefault(m.topic, []).append(bag_tools.message_slot(m.type_name, m.data, 0.5))
+        seen.setdefault(m.topic, []).append(message_slot(m.type_name, m.data, 0.5))
     assert all(v == [0, 1, 2, 3] for v in seen.values()), seen
-    assert bag_tools.message_slot("std_msgs/msg/String", b"\0\1\0\0", 1.0) is None
-    assert bag_tools.message_slot("sensor_msgs/msg/PointCloud2", b"\0\1", 1.0) is None
+    assert message_slot("std_msgs/msg/String", b"\0\1\0\0", 1.0) is None
+    assert message_slot("sensor_msgs/msg/PointCloud2", b"\0\1", 1.0) is None
 
 
 def test_load_run_info_compare_and_player_selection(tmp_path):

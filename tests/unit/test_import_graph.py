@@ -17,6 +17,7 @@ LAZY_PROJECT_IMPORTS = {
     ("wpmec_scheduler.algorithms", "wpmec_scheduler.distral.model_io"): "torch",
     ("wpmec_bringup.graph", "wpmec_sim.fault_injector_node"): "rclpy node",
     ("wpmec_bringup.cli.train", "wpmec_scheduler.learning.train"): "torch",
+    ("wpmec_bringup.cli.train", "wpmec_scheduler.learning.seeds"): "torch",
 }
 
 

@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from wpmec_scheduler.algorithms import ALGORITHMS, make_algorithm
-from wpmec_scheduler.models import REPO_MODELS, ModelError
+from wpmec_scheduler.learning.seeds import SEEDS_DIR, seed_dir, seed_model_dirs
+from wpmec_scheduler.models import REPO_MODELS, ModelError, default_model_dir
 from wpmec_scheduler.policy import single_thread_inference
 from wpmec_scheduler.rollout import run_headless
 from wpmec_sim.config import WpmecConfig, make_config, to_dict
@@ -45,6 +46,7 @@ QUICK = {
 METRICS = (("efficiency_mbit_per_j", "average efficiency (Mbit/J)", 1.0),
            ("bits_per_slot", "average bits per slot (Mbit)", 1e-6),
            ("energy_per_slot_j", "average energy per slot (J)", 1.0))
+ROW_METRICS = tuple(m for m, _, _ in METRICS) + ("uav_violations", "uavs_serving_per_slot")
 
 
 @dataclass(frozen=True)
@@ -54,12 +56,41 @@ class Point:
     value: int
     seed: int
     slots: int
+    training_seed: int = -1   # learned: the model of this training seed (-1: the model dir)
 
     def key(self, base: WpmecConfig, sweeps: dict) -> str:
         """Cache key of the run itself, so the default point shared by the three sweeps runs
-        once: the algorithm, the point's full scenario and the slots."""
+        once: the algorithm, the point's full scenario, the slots and, for a learned one, the
+        digest of the weights it runs (a retrained model is run again)."""
         cfg = point_config(base, sweeps, self)
-        return f"{self.algorithm}_{config_hash(cfg)}_n{self.slots}"
+        weights = model_digest(self.model_dir(cfg))
+        return (f"v2_{self.algorithm}_{config_hash(cfg)}_n{self.slots}"
+                + (f"_w{weights[:10]}" if weights else ""))
+
+    def model_dir(self, cfg: WpmecConfig) -> Path | None:
+        model = ALGORITHMS[self.algorithm].model
+        if model is None:
+            return None
+        d = default_model_dir(cfg, model)
+        return seed_dir(d, self.training_seed) if self.training_seed >= 0 else d
+
+
+def model_digest(model_dir: Path | None) -> str:
+    """The weights digest of a model's card ('' without a model or a digest)."""
+    try:
+        return json.loads((model_dir / "card.json").read_text()).get("weights_digest", "")
+    except (OSError, ValueError, TypeError, AttributeError):
+        return ""
+
+
+def training_seeds_of(cfg: WpmecConfig, algorithm: str) -> list[int]:
+    """The training seeds whose models a learned algorithm has for this scenario's U ([-1]: one
+    model, or none, or not learned)."""
+    model = ALGORITHMS[algorithm].model
+    if model is None:
+        return [-1]
+    dirs = seed_model_dirs(default_model_dir(cfg, model))
+    return [int(d.name[4:]) if d.parent.name == SEEDS_DIR else -1 for d in dirs]
 
 
 def config_hash(cfg: WpmecConfig) -> str:
@@ -76,7 +107,7 @@ def run_point(base: dict, sweeps: dict, p: Point) -> dict:
     single_thread_inference()
     cfg = point_config(make_config(base), sweeps, p)
     try:
-        policy, side = make_algorithm(p.algorithm, cfg)
+        policy, side = make_algorithm(p.algorithm, cfg, p.model_dir(cfg))
     except ModelError as exc:  # e.g. no model trained for this U: reported, not invented
         return {**asdict(p), "missing": str(exc)}
     t0 = time.perf_counter()
@@ -86,14 +117,16 @@ def run_point(base: dict, sweeps: dict, p: Point) -> dict:
     return {**asdict(p), "efficiency_mbit_per_j": s["efficiency_mbit_per_j"],
             "bits_per_slot": s["bits_per_slot"], "energy_per_slot_j": s["energy_per_slot_j"],
             "uav_violations": s["uav_violations"], "device_shortfalls": s["device_shortfalls"],
+            "uavs_serving_per_slot": float(np.mean([x["n_type1_uavs"] for x in slots])),
             "decision_ms_per_slot": s.get("mean_decision_latency_ms", float("nan")),
             "wall_s": wall}
 
 
 def run_sweeps(base: WpmecConfig, algorithms: list[str], sweeps: dict, seeds: int, slots: int,
                cache: Path, workers: int, progress=None) -> list[dict]:
-    points = [Point(a, s, v, SEED_BASE + i, slots) for s, (_, values) in sweeps.items()
-              for v in values for a in algorithms for i in range(seeds)]
+    points = [Point(a, s, v, SEED_BASE + i, slots, ts) for s, (key, values) in sweeps.items()
+              for v in values for a in algorithms
+              for ts in training_seeds_of(base.replace(**{key: v}), a) for i in range(seeds)]
     keys = {p: p.key(base, sweeps) for p in points}
     cache.mkdir(parents=True, exist_ok=True)
     results: dict[str, dict] = {}
@@ -163,15 +196,28 @@ def convergence(algorithms: list[str]) -> list[dict]:
 
 
 def aggregate(rows: list[dict]) -> dict:
-    """(sweep, value, algorithm) -> {metric: (mean, std)} over seeds (runs that had no model
-    are left out)."""
+    """(sweep, value, algorithm) -> {metric: (mean, std over evaluation seeds, std over training
+    seeds)} and n_training_seeds. The mean is over every run; the spread over evaluation seeds is
+    the mean over training seeds of each one's std; the spread over training seeds is the std of
+    their means (0 with one model). Runs that had no model are left out."""
     groups: dict = {}
     for r in rows:
         if r.get("missing"):
             continue
-        groups.setdefault((r["sweep"], r["value"], r["algorithm"]), []).append(r)
-    return {k: {m: (float(np.mean([r[m] for r in v])), float(np.std([r[m] for r in v])))
-                for m, _, _ in METRICS} | {"n": len(v)} for k, v in groups.items()}
+        key = (r["sweep"], r["value"], r["algorithm"])
+        groups.setdefault(key, {}).setdefault(r.get("training_seed", -1), []).append(r)
+    out = {}
+    for k, by_seed in groups.items():
+        entry = {"n_training_seeds": len(by_seed),
+                 "per_training_seed": {ts: {m: float(np.mean([r[m] for r in v]))
+                                            for m in ROW_METRICS} for ts, v in by_seed.items()}}
+        for m in ROW_METRICS:
+            means = [np.mean([r[m] for r in v]) for v in by_seed.values()]
+            entry[m] = (float(np.mean([r[m] for v in by_seed.values() for r in v])),
+                        float(np.mean([np.std([r[m] for r in v]) for v in by_seed.values()])),
+                        float(np.std(means)))
+        out[k] = entry
+    return out
 
 
 def plot(rows: list[dict], sweeps: dict, timing: list[dict], out: Path) -> list[Path]:
@@ -225,17 +271,12 @@ def markdown(rows, sweeps, timing, conv, meta) -> str:
              f"per run; wall time {meta['wall_s']:.0f} s on {meta['cores']} cores.", ""]
     for metric, title, scale in METRICS:
         for sweep, (key, values) in sweeps.items():
-            lines += [f"**{title} vs {key}** (mean ± std over seeds)", "",
+            lines += [f"**{title} vs {key}** (mean ± std over evaluation seeds; learned "
+                      f"algorithms: (± std over training seeds, their number))", "",
                       "| " + key + " | " + " | ".join(algos) + " |",
                       "|---" * (len(algos) + 1) + "|"]
             for v in values:
-                cells = []
-                for a in algos:
-                    if (sweep, v, a) in agg:
-                        m, s = agg[(sweep, v, a)][metric]
-                        cells.append(f"{m * scale:.2f} ± {s * scale:.2f}")
-                    else:
-                        cells.append("–")
+                cells = [cell(agg.get((sweep, v, a)), metric, scale) for a in algos]
                 lines.append(f"| {v} | " + " | ".join(cells) + " |")
             lines.append("")
     if timing:
@@ -248,6 +289,7 @@ def markdown(rows, sweeps, timing, conv, meta) -> str:
             lines.append(f"| {a} | " + " | ".join(f"{t.get(m, float('nan')):.2f}" for m in ms)
                          + " |")
         lines.append("")
+    lines += targets(agg, sweeps)
     missing = sorted({(r["algorithm"], r["sweep"], r["value"], r["missing"]) for r in rows
                       if r.get("missing")})
     if missing:
@@ -264,20 +306,76 @@ def markdown(rows, sweeps, timing, conv, meta) -> str:
     return "\n".join(lines)
 
 
+def cell(entry: dict | None, metric: str, scale: float = 1.0) -> str:
+    if entry is None:
+        return "–"
+    m, s_eval, s_train = entry[metric]
+    text = f"{m * scale:.2f} ± {s_eval * scale:.2f}"
+    k = entry["n_training_seeds"]
+    return text + (f" (± {s_train * scale:.2f}, {k})" if k > 1 else "")
+
+
+def targets(agg: dict, sweeps: dict) -> list[str]:
+    """Issue 14's targets at every point, as measured: MURAL's mean over its training seeds at
+    least the lookahead's efficiency minus 1 %; every training seed above rotation and greedy;
+    at most 1 UAV violation per run."""
+    eff = "efficiency_mbit_per_j"
+    head = ["**Targets of the learned UAV side (MURAL) at every point**", "",
+            "| sweep | value | MURAL (mean over training seeds) | lookahead - 1 % | "
+            "worst training seed | rotation | greedy | max violations per run (mean over "
+            "seeds) | met |", "|---|---|---|---|---|---|---|---|---|"]
+    rows = []
+    for sweep, (_, values) in sweeps.items():
+        for v in values:
+            m, la = agg.get((sweep, v, "mural")), agg.get((sweep, v, "lookahead"))
+            ro, gr = agg.get((sweep, v, "rotation")), agg.get((sweep, v, "greedy"))
+            if m is None or la is None or ro is None or gr is None:
+                continue
+            worst = min(x[eff] for x in m["per_training_seed"].values())
+            viol = max(x["uav_violations"] for x in m["per_training_seed"].values())
+            met = (m[eff][0] >= 0.99 * la[eff][0] and worst > ro[eff][0] and worst > gr[eff][0]
+                   and viol <= 1)
+            rows.append(f"| {sweep} | {v} | {m[eff][0]:.2f} | {0.99 * la[eff][0]:.2f} | "
+                        f"{worst:.2f} | {ro[eff][0]:.2f} | {gr[eff][0]:.2f} | {viol:.1f} | "
+                        f"{'yes' if met else 'no'} |")
+    return head + rows + [""] if rows else []
+
+
+def default_point_table(agg: dict, m: int) -> str:
+    """Every algorithm at the base scenario (the devices sweep's point M = ``m``)."""
+    algos = [k[2] for k in agg if k[0] == "devices" and k[1] == m]
+    lines = ["| algorithm | efficiency (Mbit/J) | bits / slot (Mbit) | energy / slot (J) | "
+             "UAVs serving | violations / run |", "|---|---|---|---|---|---|"]
+    for a in algos:
+        e = agg[("devices", m, a)]
+        lines.append(f"| {a} | {cell(e, 'efficiency_mbit_per_j')} | "
+                     f"{cell(e, 'bits_per_slot', 1e-6)} | {cell(e, 'energy_per_slot_j')} | "
+                     f"{e['uavs_serving_per_slot'][0]:.2f} | {e['uav_violations'][0]:.1f} |")
+    return "\n".join(lines)
+
+
 README_BEGIN, README_END = "<!-- results:begin -->", "<!-- results:end -->"
 
 
-def update_readme(readme: Path, out: Path, table: str) -> None:
-    """Replace the README's generated Results block (between the two markers) with the plots
-    and the tables of this run, so that the README is what the command produced."""
+def update_readme(readme: Path, out: Path, agg: dict, sweeps: dict, base: WpmecConfig) -> None:
+    """Replace the README's generated Results block (between the two markers) with this run's
+    default-scenario table, its targets line and links to the full tables and plots, so that the
+    README says what the command produced."""
     text = readme.read_text()
     if README_BEGIN not in text or README_END not in text:
         raise SystemExit(f"--readme {readme}: no {README_BEGIN} ... {README_END} block to replace")
     rel = lambda f: os.path.relpath(out / f, readme.parent)  # noqa: E731
-    plots = "\n".join(f"![{name}]({rel(f'sweep_{name}.png')})" for name in ("devices", "aps", "uavs"))
-    block = (f"{README_BEGIN}\n<!-- generated by wpmec experiments --readme; do not edit -->\n\n"
-             f"{plots}\n\n![execution time]({rel('execution_time.png')})\n\n{table}\n"
-             f"{README_END}")
+    m = base.world.num_devices
+    met = [line for line in targets(agg, sweeps)[4:] if line.startswith("|")]
+    n_met = sum(line.rstrip(" |").endswith("yes") for line in met)
+    plots = ", ".join(f"[{name}]({rel(f'sweep_{name}.png')})" for name in ("devices", "aps", "uavs"))
+    block = (f"{README_BEGIN}\n<!-- generated by wpmec experiments --readme; do not edit -->\n"
+             f"M = {m}, U = {base.world.num_uavs}, {base.world.num_aps} APs (mean ± std over "
+             f"evaluation seeds; learned: (± std over training seeds, their number)):\n\n"
+             f"{default_point_table(agg, m)}\n\n"
+             f"Targets of the learned UAV side met at {n_met} of {len(met)} sweep points. "
+             f"All sweeps, targets, timing and convergence: [{rel('results.md')}]"
+             f"({rel('results.md')}); plots: {plots}.\n{README_END}")
     head, rest = text.split(README_BEGIN, 1)
     readme.write_text(head + block + rest.split(README_END, 1)[1])
 

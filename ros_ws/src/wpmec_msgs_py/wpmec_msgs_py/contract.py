@@ -273,7 +273,8 @@ def _xyz(name: str, value: Any) -> np.ndarray:
 @dataclass(eq=False)
 class DeviceDecisionMsg(_ArrayDataclass):
     """Round ``round`` of the device side's decision for slot ``slot``: alpha per device and
-    the common tau. ``final`` marks the round that is applied. ``local`` is False for the
+    the common tau. ``final`` is 1 only at round I_max; the applied device decision is the one of
+    the round whose UAV decision is final. ``local`` is False for the
     offloading-only (OO) baseline; ``starved`` (devices no tau could satisfy) and ``infeasible``
     are what the scheduler found, for the simulator's metrics."""
 

@@ -188,7 +188,8 @@ TOPICS: dict[str, Topic] = {t.name: t for t in (
           (POLICY, SIMULATOR, RECORDER),
           'Device side of alternation round i: alpha per device, the common tau and what the '
           'scheduler found (starved, infeasible); '
-          'final = 1 on the round the simulator applies.',
+          'final = 1 only at round I_max (scheduling.max_rounds): the applied device decision '
+          'is the one of the round whose UAV decision has final = 1.',
           fields=DEVICE_DECISION_FIELDS, layout=_TABLE_LAYOUT),
     Topic(UAV_DECISION, 'sensor_msgs/msg/PointCloud2', _reliable(QOS_DEPTH), POLICY,
           (DEVICE_SCHEDULER, SIMULATOR, RECORDER),

@@ -8,8 +8,8 @@ The command line is ``cli/bag.py``; the file format (rosbag2 MCAP) is ``wpmec_si
 """
 from .compare import SlotComparison, compare_runs, export_csv, resimulate, whatif
 from .player import PlayError, PlayOptions, Player, PlayStats, play_bag
-from .run_data import RunData, info_dict, load_run, message_slot, scenario_of
+from .run_data import RunData, info_dict, load_run, scenario_of
 
-__all__ = ["RunData", "load_run", "message_slot", "scenario_of", "info_dict", "PlayOptions",
+__all__ = ["RunData", "load_run", "scenario_of", "info_dict", "PlayOptions",
            "PlayStats", "PlayError", "Player", "play_bag", "compare_runs", "SlotComparison",
            "resimulate", "export_csv", "whatif"]

@@ -20,6 +20,7 @@ from wpmec_sim.env import fallback_device_schedule, loiter_decision
 from wpmec_sim.messages import devices_from_msg, state_from_msg, uav_from_msg
 from wpmec_sim.metrics import slot_metrics
 from wpmec_sim.physics import account_slot, plan_slot
+from wpmec_sim.bag import flown_distance_max_m
 from wpmec_sim.bag import BagError, open_bag
 
 from ..graph import Graph, RunOptions, free_domain_id
@@ -52,7 +53,7 @@ class SlotComparison:
     tau_a: float | None
     tau_b: float | None
     beta_diff: int | None
-    waypoint_max_m: float | None
+    flown_max_m: float | None
     eta_a: float | None          # re-simulated efficiency, bit/J
     eta_b: float | None
     fallback_a: bool = False
@@ -63,7 +64,7 @@ class SlotComparison:
     @property
     def same(self) -> bool:
         return (self.alpha_diff == 0 and self.beta_diff == 0 and self.tau_a == self.tau_b
-                and self.waypoint_max_m == 0.0)
+                and self.flown_max_m == 0.0)
 
     def row(self) -> dict:
         d = {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -103,7 +104,7 @@ def compare_runs(a: RunData, b: RunData) -> tuple[list[SlotComparison], dict]:
             alpha_diff = int((da.alpha != db.alpha).sum())
         if ua is not None and ub is not None and ua.U == ub.U:
             beta_diff = int((ua.beta != ub.beta).sum())
-            wp = float(np.sqrt(((ua.xyz - ub.xyz) ** 2).sum(axis=1)).max())
+            wp = flown_distance_max_m(cfg, state, ua, ub)
         eta_a = eta_b = None
         fa = fb = False
         if cfg is not None and state is not None:
@@ -180,11 +181,11 @@ def print_comparison(rows: list[SlotComparison], summary: dict, *, all_slots: bo
     if shown:
         p()
         p(f"{'slot':>5} {'rnd':>5} {'alpha≠':>6} {'tau A':>9} {'tau B':>9} {'beta≠':>5} "
-          f"{'wp Δ m':>8} {'eta A Mbit/J':>13} {'eta B Mbit/J':>13}")
+          f"{'flown Δ m':>9} {'eta A Mbit/J':>13} {'eta B Mbit/J':>13}")
         for r in shown:
             p(f"{r.slot:>5} {f'{r.rounds_a}/{r.rounds_b}':>5} {_f(r.alpha_diff, 'd'):>6} "
               f"{_f(r.tau_a, '.5f'):>9} {_f(r.tau_b, '.5f'):>9} {_f(r.beta_diff, 'd'):>5} "
-              f"{_f(r.waypoint_max_m, '.2f'):>8} "
+              f"{_f(r.flown_max_m, '.2f'):>9} "
               f"{_f(None if r.eta_a is None else r.eta_a / 1e6, '.4f'):>13}"
               f"{'*' if r.fallback_a else ' '}"
               f"{_f(None if r.eta_b is None else r.eta_b / 1e6, '.4f'):>13}"

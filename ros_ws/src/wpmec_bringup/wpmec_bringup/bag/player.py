@@ -16,9 +16,9 @@ from wpmec_msgs_py import topics
 from wpmec_msgs_py.contract import ContractError, DeviceDecisionMsg, UavDecisionMsg
 from wpmec_msgs_py.tables import slot_to_stamp
 from wpmec_msgs_py.topics import qos_from_rosbag2
-from wpmec_sim.bag import Bag, BagError, open_bag
+from wpmec_sim.bag import Bag, BagError, message_slot, open_bag
 
-from .run_data import message_slot, scenario_of
+from .run_data import scenario_of
 
 # =============================================================================================
 # play

@@ -7,7 +7,6 @@ A run recorded by ``wpmec run`` (or ``ros2 run wpmec_sim recorder``) is a rosbag
 from __future__ import annotations
 
 import os
-import struct
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,57 +15,14 @@ from typing import Any
 
 from wpmec_msgs_py import topics
 from wpmec_msgs_py.contract import DeviceDecisionMsg, MetricsMsg, StateMsg, UavDecisionMsg
-from wpmec_msgs_py.schema import METRICS_INDEX
-from wpmec_msgs_py.tables import nearest_slot
 from wpmec_sim.config import ConfigError, make_config
 from wpmec_sim.metrics import summarize
+from wpmec_sim.bag import recorded_slots
 from wpmec_sim.bag import Bag, BagError, open_bag
 
 
 # =============================================================================================
 # Reading a recorded run
-
-
-def _cdr_stamp_ns(data: bytes, offset: int) -> int | None:
-    """sec (int32) / nanosec (uint32) at ``offset`` of a CDR message (after its 4-byte
-    encapsulation header), honouring the endianness flag."""
-    if len(data) < offset + 8:
-        return None
-    endian = '<' if data[1] & 1 else '>'
-    sec, nsec = struct.unpack_from(endian + 'iI', data, offset)
-    return sec * 1_000_000_000 + nsec
-
-
-# Where a type keeps the stamp that says which slot a message belongs to (slot * T).
-_STAMP_AT = {
-    'sensor_msgs/msg/PointCloud2': 4,      # header.stamp
-    'nav_msgs/msg/Path': 4,                # header.stamp
-    'rosgraph_msgs/msg/Clock': 4,          # clock
-    'visualization_msgs/msg/MarkerArray': 8,  # markers[0].header.stamp (after the length)
-}
-
-
-def message_slot(type_name: str, data: bytes, T: float) -> int | None:
-    """The slot a recorded wpmec message belongs to, from its stamp (slot * T) or, for the
-    metrics, its ``slot`` entry; None when the type carries none."""
-    try:
-        if type_name == 'std_msgs/msg/Float64MultiArray':
-            from rclpy.serialization import deserialize_message
-            from std_msgs.msg import Float64MultiArray
-            msg = deserialize_message(data, Float64MultiArray)
-            i = METRICS_INDEX['slot']
-            return int(msg.data[i]) if len(msg.data) > i else None
-        off = _STAMP_AT.get(type_name)
-        if off is None:
-            return None
-        if off == 8 and struct.unpack_from('<I' if data[1] & 1 else '>I', data, 4)[0] == 0:
-            return None  # an empty MarkerArray
-        ns = _cdr_stamp_ns(data, off)
-    except Exception:  # noqa: BLE001 - a damaged payload has no slot
-        return None
-    if ns is None or ns < 0:
-        return None
-    return nearest_slot(ns, T)
 
 
 @dataclass
@@ -209,9 +165,7 @@ def info_dict(bag_path: str | os.PathLike) -> dict:
             'num_aps': cfg.world.num_aps, 'seed': cfg.world.seed,
             'slot_length': cfg.world.slot_length},
         'scenario_note': run.cfg_error,
-        'slots': len(run.slots),
-        'first_slot': run.slots[0] if run.slots else None,
-        'last_slot': run.slots[-1] if run.slots else None,
+        **recorded_slots(bag, run.T).info(),
         'summary': run.summary() if run.metrics else None,
     }
     return out

@@ -60,7 +60,7 @@ def cmd_info(args) -> int:
     if d['slots']:
         lines.append(f"slots        {d['slots']} ({d['first_slot']}..{d['last_slot']})")
     else:
-        lines.append('slots        0 (no /wpmec/metrics)')
+        lines.append('slots        0 (no slot-stamped topic: metrics, state or decisions)')
     sc = d['scenario']
     if sc:
         lines.append(f"scenario     M={sc['num_devices']} U={sc['num_uavs']} APs={sc['num_aps']} "
@@ -167,7 +167,7 @@ def cmd_recover(args) -> int:
         print(f'  repaired in place{kept}')
     try:
         d = info_dict(report.out_dir)
-        print(f"  readable: {d['message_count']} messages, {d['slots']} slots with metrics")
+        print(f"  readable: {d['message_count']} messages, {d['slots']} slots")
     except BagError as exc:
         print(f'  the recovered bag does not open: {exc}')
         return 1

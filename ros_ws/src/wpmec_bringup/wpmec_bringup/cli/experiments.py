@@ -12,7 +12,7 @@ from wpmec_scheduler.algorithms import algorithm_names
 from wpmec_sim.config import load_config
 
 from .. import experiments
-from ..experiments import (FULL, QUICK, convergence, markdown, plot, run_sweeps,
+from ..experiments import (FULL, QUICK, aggregate, convergence, markdown, plot, run_sweeps,
                            through_graph_check, time_per_slot, update_readme, write_csv)
 from .common import progress
 
@@ -50,9 +50,9 @@ def cmd_experiments(args) -> int:
             "slots": slots, "wall_s": wall, "cores": os.cpu_count()}
     table = markdown(rows, sweeps, timing, conv, meta)
     (out / "results.md").write_text(table)
-    if args.readme:
-        update_readme(Path(args.readme), out, table)
     (out / "meta.json").write_text(json.dumps(meta | {"convergence": conv}, indent=1))
+    if args.readme:
+        update_readme(Path(args.readme), out, aggregate(rows), sweeps, base)
     print(f"wpmec experiments: {len(rows)} runs, {wall:.0f} s; wrote {out / 'runs.csv'}, "
           f"{out / 'results.md'}, " + ", ".join(str(f) for f in files))
     return 0

@@ -30,6 +30,12 @@ def register(sub, name: str, help: str) -> None:
                    "the same loop and hyperparameters: team (independent DQN per UAV, reward "
                    "minus own flight energy) or scr (one shared DQN, reward computed bits, device side "
                    "scr)")
+    p.add_argument("--training-seeds", type=int, nargs="+", metavar="SEED",
+                   help="train once per scenario seed into OUT/seeds/seed<k>/ and keep one in "
+                   "OUT by the stated rule (learning/seeds.py: best validation reward, never the "
+                   "evaluation seeds); overrides --seed")
+    p.add_argument("--workers", type=int, default=1,
+                   help="with --training-seeds: seeds trained in parallel (default: %(default)s)")
     p.add_argument("--no-eval", action="store_true", help="skip the held-out evaluation")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     g = p.add_argument_group("hyperparameters (DistralConfig; defaults of model.md section 7)")
@@ -61,9 +67,17 @@ def cmd_train(args) -> int:
     log(f"wpmec train --algorithm {alg}: M={cfg.world.num_devices}, U={cfg.world.num_uavs}, "
         f"APs={cfg.world.num_aps}, seed {cfg.world.seed}, {hp.episodes} episodes x {hp.slots} "
         f"slots, {hp.num_envs} envs in lockstep -> {out}")
-    from wpmec_scheduler.learning.train import train   # torch: only when training runs
-    card = train(cfg, hp, out, progress=not args.quiet, evaluate_after=not args.no_eval, log=log,
-                 algorithm=alg)
+    if args.training_seeds:
+        from wpmec_scheduler.learning.seeds import train_seeds   # torch: only when training runs
+        card = train_seeds(cfg, hp, out, args.training_seeds, algorithm=alg,
+                           workers=args.workers, log=log, evaluate_after=not args.no_eval,
+                           command="wpmec train " + " ".join(sys.argv[2:]))
+        print(f"kept seed {card['training_seeds']['kept']} of {args.training_seeds} in {out} "
+              f"({card['training_seeds']['rule']})")
+    else:
+        from wpmec_scheduler.learning.train import train   # torch: only when training runs
+        card = train(cfg, hp, out, progress=not args.quiet, evaluate_after=not args.no_eval,
+                     log=log, algorithm=alg)
     t = card["training"]
     print(f"trained in {t['wall_time_s']:.1f} s: {t['grad_steps']} gradient steps "
           f"({t['grad_steps_per_s']:.0f}/s), {t['env_slots_per_s']:.0f} env-slots/s, "

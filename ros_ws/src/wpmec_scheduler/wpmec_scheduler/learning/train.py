@@ -27,9 +27,9 @@ learning rate, networks, exploration sampler, validation and checkpoint selectio
 ``DistralConfig``'s, the same budget for all.
 
 Output directory: ``weights.pt``, ``card.json`` (see ``model_io.py``), ``training_log.csv`` (one
-row per episode), ``training_curve.png``. TensorBoard events are written too if
-``torch.utils.tensorboard`` imports (it needs the tensorboard package, which this project does not
-install; without it the run says so once and goes on).
+row per episode: return, efficiency, servers per slot, violations, losses, the entropy of the task
+policies and of pi0, the validation checks), ``training_curve.png``, and TensorBoard events of the
+same in ``tensorboard/`` (``tensorboard --logdir DIR/tensorboard``).
 """
 from __future__ import annotations
 
@@ -41,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch.utils.tensorboard import SummaryWriter
 
 from wpmec_sim.config import WpmecConfig, to_dict, validate
 from wpmec_sim.env import WpmecEnv
@@ -64,7 +65,8 @@ VALIDATION_SEED_BASE = 900_000
 LOG_FIELDS = ("episode", "iteration", "scenario_seed", "return", "reward_per_slot",
               "efficiency_mbit_per_j", "uav_violations", "mean_rounds", "q_loss", "pi0_loss",
               "grad_steps", "wall_s", "validation_reward_per_slot",
-              "validation_efficiency_mbit_per_j", "validation_violations")
+              "validation_efficiency_mbit_per_j", "validation_violations", "servers_per_slot",
+              "entropy_pi_u", "entropy_pi0")
 
 
 def training_seeds(seed: int, first: int, count: int) -> list[int]:
@@ -101,6 +103,19 @@ def validate_greedy(cfg, agent, hp, scheduler, validation_reward) -> dict:
     return {"reward_per_slot": round(float(np.mean(reward)), 5),
             "efficiency_mbit_per_j": round(float(np.mean(eff)), 4),
             "violations": round(float(np.mean(viol)), 2)}
+
+
+@torch.no_grad()
+def policy_entropies(agent, observations: list[np.ndarray]) -> tuple[np.ndarray, float | None]:
+    """Mean entropy (nats) of each UAV's task policy pi_u, and of pi0 when the agent has one, over
+    the observations of an iteration (what exploration is left; 34 actions: at most 3.53)."""
+    obs = torch.from_numpy(np.concatenate(observations))             # (slots x N, U, D)
+    log_pi = agent.log_policies(obs)
+    per_uav = -(log_pi.exp() * log_pi).sum(-1).mean(0).numpy()
+    if not hasattr(agent, "pi0"):
+        return per_uav, None
+    log_pi0 = agent.pi0(obs)
+    return per_uav, float(-(log_pi0.exp() * log_pi0).sum(-1).mean())
 
 
 def first_round_observation(env: WpmecEnv, scheduler, hp: DistralConfig) -> np.ndarray:
@@ -143,7 +158,7 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
     policy = MuralPolicy(agent, hp, mode="sample", name=alg.name)
     buffer = ReplayBuffer(hp.buffer_size, n_uavs, observation_size(hp))
     env = WpmecEnv(training_scenario(cfg, hp), n_envs, device_scheduler=scheduler)
-    writer = _tensorboard(out, log)
+    writer = SummaryWriter(str(out / "tensorboard"))
     bar = _progress(hp.episodes, progress)
     log_file = open(out / "training_log.csv", "w", newline="")
     csv_out = csv.DictWriter(log_file, fieldnames=LOG_FIELDS)
@@ -162,11 +177,14 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
             env.reset(seed=seeds)
             policy.reset(n_envs, seed=int(rng.integers(2 ** 62)))
             ep_reward, ep_eff, ep_viol = np.zeros(n_envs), np.zeros(n_envs), np.zeros(n_envs)
-            rounds, losses = 0, []
+            ep_servers = np.zeros(n_envs)
+            rounds, losses, seen = 0, [], []
             for _ in range(hp.slots):
                 # collect: one slot of Algorithm 2 with the sampling task policies
                 d = decide_slot(env.state, policy, scheduler, cfg)
                 obs, act = policy.last_obs, policy.last_actions
+                seen.append(obs)
+                ep_servers += d.uav.beta.sum(axis=1)
                 _, env_rewards, *_ = env.step(d.uav, d.devices)
                 rew = np.asarray(learned.slot_rewards(env, env_rewards, cfg), dtype=np.float64)
                 # store: the joint transition of every environment
@@ -199,6 +217,7 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
             wall = time.perf_counter() - t_start
             q_loss = float(np.mean([x["q_loss"] for x in losses])) if losses else float("nan")
             pi_loss = float(np.mean([x["pi0_loss"] for x in losses])) if losses else float("nan")
+            entropy_u, entropy_0 = policy_entropies(agent, seen)
             for i in range(n_envs):
                 row = {"episode": first + i + 1, "iteration": it + 1, "scenario_seed": seeds[i],
                        "return": ep_reward[i], "reward_per_slot": ep_reward[i] / hp.slots,
@@ -206,11 +225,15 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
                        "uav_violations": int(ep_viol[i]), "mean_rounds": rounds / hp.slots,
                        "q_loss": q_loss, "pi0_loss": pi_loss, "grad_steps": learner.steps,
                        "wall_s": round(wall, 3),
-                       **{f"validation_{k}": v for k, v in check.items()}}
+                       **{f"validation_{k}": v for k, v in check.items()},
+                       "servers_per_slot": ep_servers[i] / hp.slots,
+                       "entropy_pi_u": float(entropy_u.mean()),
+                       "entropy_pi0": "" if entropy_0 is None else entropy_0}
                 csv_out.writerow(row)
                 returns.append(float(ep_reward[i]))
-                if writer is not None:
-                    writer.add_scalar("return", ep_reward[i], first + i + 1)
+            log_scalars(writer, first + n_envs, ep_reward, ep_eff / hp.slots / 1e6,
+                        ep_servers / hp.slots, ep_viol, q_loss, pi_loss, entropy_u, entropy_0,
+                        check)
             log_file.flush()
             bar.update(n_envs)
             bar.set_postfix_str(f"return {ep_reward.mean():.2f} | {env_slots / wall:.0f} slots/s"
@@ -218,8 +241,7 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
     finally:
         bar.close()
         log_file.close()
-        if writer is not None:
-            writer.close()
+        writer.close()
     wall = time.perf_counter() - t_start
     learn_wall = (time.perf_counter() - t_learn - validation_s) if t_learn is not None else 0.0
     training = _training_summary(out, hp, returns, wall, learn_wall, validation_s, env_slots,
@@ -286,17 +308,21 @@ def _write_model(cfg, hp, out, alg, agent, device_side, training, returns, check
     return json.loads((out / "card.json").read_text())
 
 
+def log_scalars(writer, episode, returns, efficiency, servers, violations, q_loss, pi0_loss,
+                entropy_u, entropy_0, check) -> None:
+    """One TensorBoard point per iteration (at its last episode): means over its environments."""
+    scalars = {"train/return": returns.mean(), "train/efficiency_mbit_per_j": efficiency.mean(),
+               "train/servers_per_slot": servers.mean(), "train/uav_violations": violations.mean(),
+               "loss/q": q_loss, "loss/pi0": pi0_loss,
+               **{f"entropy/pi_u{u}": h for u, h in enumerate(entropy_u)}}
+    if entropy_0 is not None:
+        scalars["entropy/pi0"] = entropy_0
+    scalars.update({f"validation/{k}": v for k, v in check.items()})
+    for tag, value in scalars.items():
+        writer.add_scalar(tag, float(value), episode)
+
+
 def _progress(total: int, enabled: bool):
     from tqdm import tqdm
     return tqdm(total=total, unit="episode", dynamic_ncols=True,
                 disable=(not enabled) or None, mininterval=1.0)
-
-
-def _tensorboard(out: Path, log):
-    try:
-        from torch.utils.tensorboard import SummaryWriter
-    except ImportError:
-        log("note: torch.utils.tensorboard does not import (tensorboard is not installed); "
-            "no TensorBoard events, training_log.csv has everything")
-        return None
-    return SummaryWriter(str(out / "tensorboard"))

@@ -12,7 +12,7 @@ from .metadata import (BagError, default_qos_profile, normalize_qos, qos_from_en
                        serialize_qos_profiles)
 from .reader import Bag, BagMessage, TopicInfo, open_bag
 from .recover import RecoverReport, recover_bag
-from .slots import RecordedSlots, recorded_slots
+from .slots import RecordedSlots, message_slot, recorded_slots
 from .compare import flown_distance_max_m, flown_xy
 from .schema import MessageDefinition, message_definition, schema_text, type_hash
 from .writer import BagWriter
@@ -20,5 +20,5 @@ from .writer import BagWriter
 __all__ = ['BagError', 'BagWriter', 'Bag', 'BagMessage', 'TopicInfo', 'open_bag',
            'recover_bag', 'RecoverReport', 'MessageDefinition', 'message_definition',
            'schema_text', 'type_hash', 'default_qos_profile', 'normalize_qos',
-           'qos_from_endpoints', 'serialize_qos_profiles', 'RecordedSlots', 'recorded_slots',
+           'qos_from_endpoints', 'serialize_qos_profiles', 'RecordedSlots', 'recorded_slots', 'message_slot',
            'flown_xy', 'flown_distance_max_m']

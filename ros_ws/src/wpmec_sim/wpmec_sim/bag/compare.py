@@ -9,14 +9,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..messages import state_from_msg, uav_from_msg
+from ..physics import clamp_waypoints
+
 __all__ = ['flown_xy', 'flown_distance_max_m']
 
 
 def flown_xy(cfg, state, uav) -> np.ndarray:
     """(U, 2) positions, m, the UAVs of ``state`` (a StateMsg) reach at the end of the slot
     flying the UAV decision ``uav`` (a UavDecisionMsg): the clamped waypoints."""
-    from wpmec_sim.messages import state_from_msg, uav_from_msg
-    from wpmec_sim.physics import clamp_waypoints
     ws, u = state_from_msg(state), uav_from_msg(uav)
     if u.waypoint.shape != ws.uav_xy.shape:
         raise ValueError(f'the UAV decision has {u.waypoint.shape[1]} UAVs, the state '

@@ -9,37 +9,60 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass
 
+from wpmec_msgs_py import topics as T
+from wpmec_msgs_py.schema import METRICS_INDEX
+from wpmec_msgs_py.tables import nearest_slot
+
 from .reader import Bag
 
-__all__ = ['RecordedSlots', 'recorded_slots', 'slot_stamped_topics']
+__all__ = ['RecordedSlots', 'recorded_slots', 'slot_stamped_topics', 'message_slot']
 
 
 def slot_stamped_topics() -> dict[str, str]:
     """topic -> type of the contract topics whose every message belongs to one slot."""
-    from wpmec_msgs_py import topics as T
     return {name: T.topic(name).type_name
             for name in (T.METRICS, T.STATE, T.DEVICE_DECISION, T.UAV_DECISION)}
 
 
-def _stamp_slot(data: bytes, period_ns: int) -> int | None:
-    """The slot of a PointCloud2 from its header.stamp (CDR: after the 4-byte encapsulation
-    header, honouring its endianness flag): round(stamp / T)."""
-    if len(data) < 12:
+def _cdr_stamp_ns(data: bytes, offset: int) -> int | None:
+    """sec (int32) / nanosec (uint32) at ``offset`` of a CDR message (after its 4-byte
+    encapsulation header), honouring the endianness flag."""
+    if len(data) < offset + 8:
         return None
-    sec, nsec = struct.unpack_from('<iI' if data[1] & 1 else '>iI', data, 4)
-    ns = sec * 1_000_000_000 + nsec
-    if ns < 0:
-        return None
-    return (2 * ns + period_ns) // (2 * period_ns)
+    sec, nsec = struct.unpack_from('<iI' if data[1] & 1 else '>iI', data, offset)
+    return sec * 1_000_000_000 + nsec
 
 
-def _metrics_slot(data: bytes) -> int | None:
-    from rclpy.serialization import deserialize_message
-    from std_msgs.msg import Float64MultiArray
-    from wpmec_msgs_py.schema import METRICS_INDEX
-    values = deserialize_message(data, Float64MultiArray).data
-    i = METRICS_INDEX['slot']
-    return int(values[i]) if len(values) > i else None
+# Where a type keeps the stamp that says which slot a message belongs to (slot * T).
+_STAMP_AT = {
+    'sensor_msgs/msg/PointCloud2': 4,      # header.stamp
+    'nav_msgs/msg/Path': 4,                # header.stamp
+    'rosgraph_msgs/msg/Clock': 4,          # clock
+    'visualization_msgs/msg/MarkerArray': 8,  # markers[0].header.stamp (after the length)
+}
+
+
+def message_slot(type_name: str, data: bytes, T: float) -> int | None:
+    """The slot a recorded wpmec message belongs to, from its stamp (slot * T) or, for the
+    metrics, its ``slot`` entry; None when the type carries none or the payload is damaged."""
+    try:
+        if type_name == 'std_msgs/msg/Float64MultiArray':
+            from rclpy.serialization import deserialize_message   # rclpy: only for metrics
+            from std_msgs.msg import Float64MultiArray
+            values = deserialize_message(data, Float64MultiArray).data
+            i = METRICS_INDEX['slot']
+            return int(values[i]) if len(values) > i else None
+        off = _STAMP_AT.get(type_name)
+        if off is None:
+            return None
+        if off == 8 and struct.unpack_from('<I' if data[1] & 1 else '>I', data, 4)[0] == 0:
+            return None  # an empty MarkerArray
+        ns = _cdr_stamp_ns(data, off)
+    except Exception:  # noqa: BLE001 - a damaged payload has no slot
+        return None
+    if ns is None or ns < 0:
+        return None
+    return nearest_slot(ns, T)
 
 
 @dataclass(frozen=True)
@@ -69,8 +92,6 @@ class RecordedSlots:
 def recorded_slots(bag: Bag, T: float) -> RecordedSlots:
     """Every slot that some slot-stamped topic of ``bag`` has a message for; ``T``: the slot
     length (s) of the run (its scenario's), by which stamps are slot numbers."""
-    from wpmec_msgs_py.tables import period_ns
-    period = period_ns(T)
     types = {t.name: t.type for t in bag.topics}
     wanted = {name: typ for name, typ in slot_stamped_topics().items()
               if types.get(name) == typ}
@@ -78,11 +99,7 @@ def recorded_slots(bag: Bag, T: float) -> RecordedSlots:
     bad = 0
     if wanted:
         for m in bag.messages(topics=list(wanted)):
-            try:
-                slot = _metrics_slot(m.data) if m.type_name == 'std_msgs/msg/Float64MultiArray' \
-                    else _stamp_slot(m.data, period)
-            except Exception:  # noqa: BLE001 - a damaged payload has no slot
-                slot = None
+            slot = message_slot(m.type_name, m.data, T)
             if slot is None:
                 bad += 1
             else:
