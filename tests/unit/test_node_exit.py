@@ -64,3 +64,27 @@ def test_a_hung_teardown_after_the_work_ends_with_0():
     assert code == 0, err
     assert "the middleware teardown did not finish" in err
     assert EXIT_GRACE_S <= took < EXIT_GRACE_S + 5
+
+
+def test_counting_publisher_and_the_exit_report(capsys):
+    from collections import Counter
+    from types import SimpleNamespace as NS
+
+    from wpmec_msgs_py.contract import InputGuard
+    from wpmec_sim.node_main import CountingPublisher, report_exit
+
+    sent = []
+    counts = Counter()
+    p = CountingPublisher(NS(topic_name="/a", publish=sent.append, depth=7), counts)
+    CountingPublisher(NS(topic_name="/b", publish=sent.append), counts)
+    assert counts == {"/a": 0, "/b": 0} and list(counts) == ["/a", "/b"]   # listed at 0
+    p.publish("m1")
+    p.publish("m2")
+    assert sent == ["m1", "m2"] and counts["/a"] == 2 and p.depth == 7     # the rest passes
+    guard = InputGuard()
+    guard.count("/c", "stale_slot")
+    report_exit(NS(get_name=lambda: "probe", guard=guard, published=counts))
+    report_exit(NS(get_name=lambda: "quiet", guard=None, published=Counter()))
+    assert capsys.readouterr().out.splitlines() == [
+        "[probe] dropped messages: 1 {'/c': {'stale_slot': 1}}",
+        "[probe] published 2 messages on /a", "[probe] published 0 messages on /b"]

@@ -2,6 +2,8 @@
 for well-formed input of the wrong slot or round, the answers, and a whole slot loop of
 contract messages between the simulator's SlotCoordinator and the two protocols, which must
 decide what the headless decide_slot decides."""
+import subprocess
+import sys
 from types import SimpleNamespace as NS
 
 import numpy as np
@@ -268,3 +270,10 @@ def test_a_scheduler_sees_only_the_observed_state(world):
     for name in ObservedState.__dataclass_fields__:
         if name != "slot":
             np.testing.assert_array_equal(getattr(seen, name), getattr(v, name))
+
+
+def test_the_protocols_import_without_rclpy_or_torch():
+    code = ("import sys, wpmec_scheduler.protocols; "
+            "bad = [m for m in sys.modules if m.startswith(('rclpy', 'torch'))]; "
+            "assert not bad, bad")
+    subprocess.run([sys.executable, "-c", code], check=True)
