@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from wpmec_sim.physics import UavDecision, WorldState
+from wpmec_sim.physics import ObservedState, UavDecision
 
 NUM_MOVES = 17
 NUM_ACTIONS = 2 * NUM_MOVES
@@ -19,7 +19,7 @@ MOVE_OFFSETS = np.concatenate([
 ])  # (17, 2) metres
 
 
-def decode_actions(actions: np.ndarray, state: WorldState) -> UavDecision:
+def decode_actions(actions: np.ndarray, state: ObservedState) -> UavDecision:
     """(N, U) action indices -> beta and waypoints relative to the UAVs' current positions."""
     a = np.asarray(actions, dtype=np.int64)
     if a.shape != state.uav_beta.shape:

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from wpmec_sim.config import WpmecConfig
-from wpmec_sim.physics import DeviceDecision, UavDecision, WorldState
+from wpmec_sim.physics import DeviceDecision, ObservedState, UavDecision
 
 
 @dataclass
@@ -22,7 +22,7 @@ class GreedyPolicy:
     def reset(self, num_envs: int, seed: int | None = None) -> None:
         pass
 
-    def act(self, state: WorldState, devices: DeviceDecision, cfg: WpmecConfig,
+    def act(self, state: ObservedState, devices: DeviceDecision, cfg: WpmecConfig,
             round_index: int = 1) -> UavDecision:
         dxy, uxy = state.device_xy, state.uav_xy
         d2 = ((dxy[:, :, None, :] - uxy[:, None, :, :]) ** 2).sum(-1)       # (N, M, U)

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from wpmec_sim.config import WpmecConfig
-from wpmec_sim.physics import DeviceDecision, UavDecision, WorldState
+from wpmec_sim.physics import DeviceDecision, ObservedState, UavDecision
 
 from ..actions import NUM_ACTIONS, decode_actions
 from ..policy import seeded_rng
@@ -20,6 +20,6 @@ class RandomPolicy:
     def reset(self, num_envs: int, seed: int | None = None) -> None:
         self.rng = seeded_rng(seed)
 
-    def act(self, state: WorldState, devices: DeviceDecision, cfg: WpmecConfig,
+    def act(self, state: ObservedState, devices: DeviceDecision, cfg: WpmecConfig,
             round_index: int = 1) -> UavDecision:
         return decode_actions(self.rng.integers(0, NUM_ACTIONS, state.uav_beta.shape), state)

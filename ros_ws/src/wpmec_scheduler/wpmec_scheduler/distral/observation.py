@@ -33,7 +33,7 @@ from __future__ import annotations
 import numpy as np
 
 from wpmec_sim.config import WpmecConfig
-from wpmec_sim.physics import DeviceDecision, WorldState
+from wpmec_sim.physics import DeviceDecision, ObservedState
 
 from .config import DistralConfig
 
@@ -55,7 +55,7 @@ def ring_edges(hp: DistralConfig) -> np.ndarray:
     return np.concatenate([[0.0], hp.ring_base * 2.0 ** np.arange(hp.rings - 1)])
 
 
-def encode(state: WorldState, devices: DeviceDecision, cfg: WpmecConfig,
+def encode(state: ObservedState, devices: DeviceDecision, cfg: WpmecConfig,
            hp: DistralConfig) -> np.ndarray:
     """(N, U, observation_size) float32 observations of every UAV of every environment."""
     n, u = state.uav_energy.shape

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from wpmec_sim.config import WpmecConfig
-from wpmec_sim.physics import DeviceDecision, UavDecision, WorldState
+from wpmec_sim.physics import DeviceDecision, ObservedState, UavDecision
 
 from ..actions import decode_actions
 from .agent import DistralAgent
@@ -46,7 +46,7 @@ class MuralPolicy:
         self.rng = np.random.default_rng(0 if seed is None else seed)
         self.noise = None
 
-    def act(self, state: WorldState, devices: DeviceDecision, cfg: WpmecConfig,
+    def act(self, state: ObservedState, devices: DeviceDecision, cfg: WpmecConfig,
             round_index: int = 1) -> UavDecision:
         if state.uav_energy.shape[1] != self.agent.num_uavs:
             raise ValueError(f"this MURAL model was trained for U = {self.agent.num_uavs} UAVs, "
