@@ -56,7 +56,7 @@ def run_checked(cfg, policy, scheduler, slots=3, seed=1000):
 def test_committed_default_models_give_valid_decisions(name):
     cfg = WpmecConfig()
     policy, scheduler = make_algorithm(name, cfg)
-    assert scheduler.kind == ALGORITHMS[name][0]
+    assert scheduler.kind == ALGORITHMS[name].device_side
     run_checked(cfg, policy, scheduler)
 
 
@@ -67,7 +67,7 @@ def test_committed_models_load_as_their_algorithm_only(name, cls):
     agent, hp, card = load_model(d, WpmecConfig(), name)
     assert isinstance(agent, cls) and card["algorithm"] == name and hp == DistralConfig()
     assert card["training"]["episodes"] == DistralConfig().episodes   # MURAL's budget
-    assert card["device_side"] == ALGORITHMS[name][0]
+    assert card["device_side"] == ALGORITHMS[name].device_side
     for other in {"mural", "team", "scr"} - {name}:
         with pytest.raises(ModelError, match=f"a model of algorithm '{name}', expected '{other}'"):
             load_model(d, WpmecConfig(), other)

@@ -12,9 +12,10 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- pip-only dependencies (no rosdep key on Jazzy): mcap, zstandard, lz4 -->
+  <!-- pip-only dependencies (no rosdep key on Jazzy): mcap, zstandard, lz4, gymnasium, pettingzoo -->
 
   <test_depend>python3-pytest</test_depend>
 
