@@ -3,7 +3,7 @@
 A reference, not a deployable policy: it peeks at the exact slot model. Each slot it evaluates
 every candidate decision on copies of the state with the simulator's own functions, exactly as
 the slot would run: ``plan_slot`` (flight, channels), MURAL's device side (alpha*, tau*) on that
-plan, and ``apply_slot`` (accounting with energy causality, efficiency (9)), and it returns the
+plan, and ``account_slot`` (accounting with energy causality, efficiency (9)), and it returns the
 candidate with the best slot efficiency eta_t.
 
 Candidates, K = 1 + 17 U + 2^U per environment, in this order (the order breaks ties):
@@ -26,10 +26,10 @@ unpaid energy, is taken.
 Ties: the first candidate of the list above with the best score (numpy's argmax rule), so the
 policy is deterministic; it draws no random numbers.
 
-The accounting's mobility step (``apply_slot`` also moves the devices) runs on a throwaway
-generator and its result is discarded: the candidates are compared on the slot alone. The search
-reads only what a scheduler observes of the state (positions, batteries, AP gains, last beta), so
-it runs from the observed state a policy gets over the wire as well as from the simulator's.
+The candidates are compared on the slot alone (``account_slot`` does not move the devices on).
+The search reads only what a scheduler observes of the state (positions, batteries, AP gains,
+last beta), so it runs from the observed state a policy gets over the wire as well as from the
+simulator's.
 
 The answer depends on the state only (not on the round's tau nor the round index: every candidate
 gets its own alpha*, tau*). Within one slot the alternation asks up to I_max times; the search
@@ -44,16 +44,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from wpmec_sim.config import WpmecConfig
-from wpmec_sim.physics import (DeviceDecision, SlotRecord, UavDecision, WorldState, apply_slot,
-                               plan_slot)
+from wpmec_sim.physics import (DeviceDecision, ObservedState, SlotRecord, UavDecision,
+                               account_slot, plan_slot)
 
 from ..actions import MOVE_OFFSETS, NUM_MOVES
 from ..device_side import make_device_scheduler
 from .greedy import GreedyPolicy
 
-# What the slot's accounting reads of the state: the fields a scheduler observes (/wpmec/state).
-# The mobility step's inputs (device headings, AP positions) only shape the next state, which the
-# search discards; so the search needs no more than a policy is given, and the cache compares these.
+# What the slot's accounting reads of the state: the fields a scheduler observes (/wpmec/state);
+# the cache compares these.
 _SLOT_FIELDS = ("device_xy", "device_energy", "ap_gain", "uav_xy", "uav_energy", "uav_beta")
 
 def num_candidates(num_uavs: int) -> int:
@@ -68,7 +67,7 @@ def capped_step(uav_xy: np.ndarray, target_xy: np.ndarray, reach: float) -> np.n
     return uav_xy + delta * scale[..., None]
 
 
-def candidate_decisions(state: WorldState, cfg: WpmecConfig) -> UavDecision:
+def candidate_decisions(state: ObservedState, cfg: WpmecConfig) -> UavDecision:
     """Every candidate of every environment: beta (N, K, U) and waypoints (N, K, U, 2)."""
     n, u = state.uav_beta.shape
     xy = state.uav_xy
@@ -90,19 +89,13 @@ def candidate_decisions(state: WorldState, cfg: WpmecConfig) -> UavDecision:
     return UavDecision(beta=beta, waypoint=wp)
 
 
-def _repeat_state(state, k: int) -> WorldState:
-    """Each environment's state k times, environment-major (row n * k + c), as a ``WorldState``
-    for ``apply_slot``: the observed fields repeated, and placeholders (heading 0, one AP) for
-    what only its mobility step reads, whose result is discarded."""
-    rep = {f: np.repeat(getattr(state, f), k, axis=0) for f in _SLOT_FIELDS}
-    rows = rep["device_energy"].shape[0]
-    ap = np.zeros((rows, 1, 3))
-    ap[..., 2] = 1.0   # 1 m up: no device stands at zero distance from it
-    return WorldState(slot=state.slot, device_heading=np.zeros(rep["device_energy"].shape,
-                                                               np.int8),
-                      ap_xyz=ap, **rep)
+def _repeat_state(state: ObservedState, k: int) -> ObservedState:
+    """Each environment's state k times, environment-major (row n * k + c)."""
+    return ObservedState(slot=state.slot, **{f: np.repeat(getattr(state, f), k, axis=0)
+                                             for f in _SLOT_FIELDS})
 
-def evaluate_decisions(state: WorldState, decisions: UavDecision, cfg: WpmecConfig,
+
+def evaluate_decisions(state: ObservedState, decisions: UavDecision, cfg: WpmecConfig,
                        device_scheduler) -> tuple[SlotRecord, DeviceDecision]:
     """Run the slot of each of K decisions per environment on copies of ``state``.
 
@@ -115,9 +108,7 @@ def evaluate_decisions(state: WorldState, decisions: UavDecision, cfg: WpmecConf
                        waypoint=decisions.waypoint.reshape(n * k, u, 2))
     plan = plan_slot(rep, flat, cfg)
     devices = device_scheduler(rep, plan, cfg)
-    # apply_slot also moves the devices; that draw is discarded (one throwaway generator).
-    scratch = np.random.default_rng(0)
-    _, record = apply_slot(rep, plan, devices, cfg, [scratch] * (n * k))
+    record, _, _ = account_slot(rep, plan, devices, cfg)
     return record, devices
 
 
@@ -152,7 +143,7 @@ class LookaheadPolicy:
     def reset(self, num_envs: int, seed: int | None = None) -> None:
         self._cache = None
 
-    def act(self, state: WorldState, devices: DeviceDecision | None, cfg: WpmecConfig,
+    def act(self, state: ObservedState, devices: DeviceDecision | None, cfg: WpmecConfig,
             round_index: int = 1) -> UavDecision:
         hit = self._cached(state, cfg)
         if hit is None:
@@ -161,7 +152,7 @@ class LookaheadPolicy:
             self._cache = (cfg, state.slot, snapshot, hit)
         return UavDecision(beta=hit.beta.copy(), waypoint=hit.waypoint.copy())
 
-    def _cached(self, state: WorldState, cfg: WpmecConfig) -> UavDecision | None:
+    def _cached(self, state: ObservedState, cfg: WpmecConfig) -> UavDecision | None:
         if self._cache is None:
             return None
         c_cfg, c_slot, snapshot, decision = self._cache
@@ -173,7 +164,7 @@ class LookaheadPolicy:
                 return None
         return decision
 
-    def _search(self, state: WorldState, cfg: WpmecConfig) -> UavDecision:
+    def _search(self, state: ObservedState, cfg: WpmecConfig) -> UavDecision:
         cand = candidate_decisions(state, cfg)
         n, k, _ = cand.beta.shape
         record, _ = evaluate_decisions(state, cand, cfg, self._scheduler)

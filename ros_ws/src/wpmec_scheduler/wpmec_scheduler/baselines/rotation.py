@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from wpmec_sim.config import WpmecConfig
-from wpmec_sim.physics import DeviceDecision, UavDecision, WorldState
+from wpmec_sim.physics import DeviceDecision, ObservedState, UavDecision
 
 from .lookahead import capped_step
 
@@ -42,7 +42,7 @@ class RotationPolicy:
     def reset(self, num_envs: int, seed: int | None = None) -> None:
         pass
 
-    def server(self, state: WorldState) -> np.ndarray:
+    def server(self, state: ObservedState) -> np.ndarray:
         """(N,) index of this slot's server, -1 where nobody serves."""
         energy = state.uav_energy
         able = energy >= self.handover_below
@@ -53,7 +53,7 @@ class RotationPolicy:
         chosen = np.where(keep.any(axis=1), incumbent, fullest)
         return np.where(able[rows, chosen], chosen, -1)
 
-    def act(self, state: WorldState, devices: DeviceDecision | None, cfg: WpmecConfig,
+    def act(self, state: ObservedState, devices: DeviceDecision | None, cfg: WpmecConfig,
             round_index: int = 1) -> UavDecision:
         n, u = state.uav_beta.shape
         server = self.server(state)
