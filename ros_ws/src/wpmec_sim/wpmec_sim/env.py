@@ -1,8 +1,14 @@
-"""The headless, batched WPMEC environment with a PettingZoo-parallel-style API.
+"""The batched slot environment: N independent WPMEC scenarios stepped together, one slot a call.
 
-``reset(seed) -> (observations, infos)`` and ``step(actions) -> (observations, rewards,
-terminations, truncations, infos)``, keyed by agent ``"uav_0" ... "uav_{U-1}"``. Every value is
-batched over ``num_envs`` environments (leading axis N), so one call steps all of them.
+This is the form training and the headless loop use. It is *not* a PettingZoo environment:
+every value carries a leading batch axis N, and ``step`` takes the device schedule as an optional
+second argument so that a caller that alternates the two sides (``wpmec_scheduler.alternation``)
+can pass the schedule it settled on. The PettingZoo parallel API over one scenario (N = 1), with
+gymnasium spaces, is ``wpmec_sim.parallel_env.WpmecParallelEnv``, built on this class.
+
+``reset(seed) -> (observations, infos)``; ``step(actions, devices=None) -> (observations,
+rewards, terminations, truncations, infos)``, each a dict keyed by agent ``"uav_0" ...
+"uav_{U-1}"`` whose values lead with N (observations (N, 4), rewards and flags (N,)).
 
 Actions are the UAV decisions: per agent ``{"beta": (N,), "waypoint": (N, 2)}``, or one
 ``UavDecision`` for all. The device schedule (alpha, tau) is either passed to ``step`` or made by
@@ -49,9 +55,12 @@ def loiter_decision(state: ObservedState) -> UavDecision:
 
 
 class WpmecEnv:
-    """Batched WPMEC environment on the physics core (see module docstring)."""
+    """The batched slot environment on the physics core (see the module docstring).
 
-    metadata = {"name": "wpmec_v0", "is_parallelizable": True}
+    ``state`` is the ``WorldState`` of all N scenarios, ``last_plan``/``last_devices``/
+    ``last_record`` describe the slot just run. ``max_slots`` truncates every scenario after
+    that many slots (None: never); nothing terminates (a UAV that cannot pay is forced to charge).
+    """
 
     def __init__(self, config: WpmecConfig, num_envs: int = 1, *,
                  device_scheduler: DeviceScheduler | None = None,
@@ -75,7 +84,7 @@ class WpmecEnv:
         self.last_devices: DeviceDecision | None = None
         self.last_record: SlotRecord | None = None
 
-    # -- PettingZoo-style API -----------------------------------------------------------------
+    # -- reset and step (batched; the PettingZoo parallel API is parallel_env.py) ---------------
     def reset(self, seed: int | list[int] | None = None, options: dict | None = None):
         """Draw new scenarios; ``seed`` is one int (env i gets seed + i) or one seed per env."""
         if seed is None:
@@ -91,7 +100,11 @@ class WpmecEnv:
         return self._observations(), {a: {} for a in self.agents}
 
     def step(self, actions, devices: DeviceDecision | None = None):
-        """Run one slot in every environment; see the module docstring for the arguments."""
+        """Run one slot in every environment.
+
+        ``actions``: the UAV decisions (see the module docstring). ``devices``: the schedule to
+        apply; None asks ``device_scheduler`` for one on this slot's plan.
+        """
         if self.state is None:
             raise RuntimeError("step() before reset()")
         decision = self.uav_decision(actions)
