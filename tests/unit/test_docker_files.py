@@ -1,9 +1,10 @@
-"""docker/Dockerfile and docker/compose.yaml, checked without a container engine (there is none on
-these machines, so nothing here builds or runs them): compose has one service per graph node
-with its installed executable, params file and parameters; one ROS_DOMAIN_ID and the DDS network
-settings; every service a separate host on one bridge network, the split that
-tests/integration/test_netns.py runs; every path the Dockerfile COPYs exists; the pip pins are
-the project's."""
+"""docker/Dockerfile, docker/Dockerfile.ros and docker/compose.yaml, checked without a container
+engine (tests/containers/, run by `make test-containers`, builds and runs them): compose has one
+service per graph node with its installed executable, params file and parameters; one
+ROS_DOMAIN_ID and the DDS network settings; every service a separate host on one bridge network,
+the split that tests/integration/test_netns.py runs; nothing Debian's docker-compose 1.29
+rejects; every path a Dockerfile COPYs exists; no `# syntax=` line; the pip pins are the
+project's."""
 import re
 import shlex
 from pathlib import Path
@@ -24,9 +25,9 @@ def compose():
     return yaml.safe_load((DOCKER / "compose.yaml").read_text())
 
 
-def dockerfile_instructions():
-    """(instruction, arguments) of docker/Dockerfile, continuation lines joined."""
-    text = re.sub(r"\\\n", " ", (DOCKER / "Dockerfile").read_text())
+def dockerfile_instructions(name="Dockerfile"):
+    """(instruction, arguments) of docker/<name>, continuation lines joined."""
+    text = re.sub(r"\\\n", " ", (DOCKER / name).read_text())
     out = []
     for line in text.splitlines():
         line = line.strip()
@@ -93,9 +94,11 @@ def test_ros_environment_and_network(compose):
     assert len(nets) == 1
     (net,) = nets.pop()
     assert compose["networks"][net]["driver"] == "bridge"
-    assert len({svc["image"] for svc in services.values()}) == 1
-    builds = [svc["build"] for svc in services.values() if "build" in svc]
-    assert builds == [{"context": "..", "dockerfile": "docker/Dockerfile"}]
+    # the policy needs torch (learned algorithms); the others run from the image without it
+    images = {name: svc["image"] for name, svc in services.items()}
+    assert images.pop("policy") == "${WPMEC_IMAGE:-wpmec}:torch"
+    assert set(images.values()) == {"${WPMEC_IMAGE:-wpmec}:slim"}
+    assert not [svc for svc in services.values() if "build" in svc]  # `make image` builds them
     for svc in services.values():
         assert svc["stop_signal"] == "SIGINT"  # nodes (and the recorder) shut down cleanly
 
@@ -122,12 +125,35 @@ def test_every_node_is_its_own_host_as_in_the_netns_split(compose):
     assert "FASTDDS_BUILTIN_TRANSPORTS=UDPv4" in netns and "ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET" in netns
 
 
+def test_compose_1_29_accepts_it(compose):
+    """Debian bookworm's docker-compose 1.29 rejects a top-level `name:` ('name' does not match
+    any of the regexes: '^x-'); the project name comes from -p. Its other top-level keys."""
+    assert set(compose) <= {"version", "services", "networks", "volumes"} | {
+        k for k in compose if k.startswith("x-")}
+    assert "name" not in compose
+
+
+def test_one_network_per_project(compose):
+    """A network named by the file only (compose prefixes it with the project name): every -p
+    gets its own; an `external` or fixed `name:` network would put every run on one."""
+    for net in compose["networks"].values():
+        assert not {"name", "external"} & set(net)
+
+
+def test_node_is_not_pid_1_so_a_kill_9_inside_is_a_crash(compose):
+    """Under docker-init the node is an ordinary process: `docker exec <c> kill -9 <pid>` ends
+    it (PID 1 would ignore a SIGKILL from inside), the container exits non-zero, and
+    restart: on-failure starts it again."""
+    for name, svc in compose["services"].items():
+        assert svc["init"] is True, name
+
+
 def test_volumes(compose):
     s = compose["services"]
-    assert "../models:/models:ro" in s["policy"]["volumes"]
+    assert "${WPMEC_MODELS:-../models}:/models:ro" in s["policy"]["volumes"]
     _, _, _, overrides = ros_args(s["policy"]["command"])
     assert overrides["policy.model_dir"].startswith("/models/")
-    runs = "../runs:/data/runs"
+    runs = "${WPMEC_RUNS:-../runs}:/data/runs"
     assert runs in s["recorder"]["volumes"] and runs in s["simulator"]["volumes"]
     # the bag, the summary and the checkpoint land on the host, in the run's directory, where a
     # restarted container finds them again
@@ -146,23 +172,105 @@ def test_restarts(compose):
         assert 1 <= int(svc["restart"].split(":")[1]) <= 10
 
 
-def test_dockerfile_base_copies_and_build():
-    ins = dockerfile_instructions()
-    assert ins[0] == ("FROM", "ros:jazzy-ros-base")
+def check_copies(ins, context_root=ROOT):
     copies = [args for word, args in ins if word == "COPY"]
     assert copies
     for args in copies:
+        if "--from=" in args:
+            continue
         parts = [p for p in shlex.split(args) if not p.startswith("--")]
         for src in parts[:-1]:
-            assert (ROOT / src).exists(), f"COPY {src}: no such path in the build context"
+            if src == "docker/wheelhouse":   # filled by make image (docker/wheelhouse.sh)
+                continue
+            assert (context_root / src).exists(), f"COPY {src}: no such path in the build context"
+
+
+@pytest.mark.parametrize("name", ["Dockerfile", "Dockerfile.ros"])
+def test_no_syntax_line(name):
+    """BuildKit fetches a frontend image for `# syntax=`; no registry is reachable here."""
+    first = (DOCKER / name).read_text().lstrip().splitlines()[0]
+    assert not re.match(r"#\s*syntax\s*=", first, re.I), first
+    assert "# syntax=" not in (DOCKER / name).read_text().replace(" `# syntax=`", "")
+
+
+def stages(ins):
+    """{stage name: [(instruction, arguments), ...]} of a multi-stage Dockerfile."""
+    out, current = {}, None
+    for word, args in ins:
+        if word == "FROM":
+            current = args.split()[-1] if " AS " in args.upper() else args
+            out[current] = []
+        elif current is not None:
+            out[current].append((word, args))
+    return out
+
+
+def test_pip_dockerfile_stages():
+    """A local base (no registry), a build stage with the wheelhouse and colcon, and two
+    runtime stages that take only the venv, the install space (and torch) from it."""
+    ins = dockerfile_instructions()
+    assert ins[0] == ("ARG", "BASE_IMAGE=wpmec-base:bookworm")
+    assert ("FROM", "${BASE_IMAGE} AS python") in ins
+    st = stages(ins)
+    assert list(st) == ["python", "build", "slim", "torch"]
+    assert ("FROM", "python AS build") in ins and ("FROM", "python AS slim") in ins
+    assert ("FROM", "slim AS torch") in ins
+    check_copies(ins)
+    build_runs = " ".join(a for w, a in st["build"] if w == "RUN")
+    assert "--no-index --find-links /wheels" in build_runs
+    assert "-m colcon --log-base /tmp/colcon-log build" in build_runs
+    assert "--install-base install" in build_runs and ("WORKDIR", "/ws") in st["build"]
+    for runtime in ("slim", "torch"):
+        copies = [a for w, a in st[runtime] if w == "COPY"]
+        from_build = {a.split()[1] for a in copies if a.startswith("--from=build")}
+        assert from_build <= {"/opt/venv", "/ws/install", "/opt/torch"}, from_build
+        assert not [a for a in copies if "wheelhouse" in a or "ros_ws" in a], copies
+    assert "/opt/torch" not in " ".join(a for _, a in st["slim"])
+    assert ("ENTRYPOINT", '["/entrypoint.sh"]') in st["slim"]
+    assert "COPY docker/ros2 /usr/local/bin/ros2" in " ".join(
+        f"{w} {a}" for w, a in st["slim"])
+
+
+def test_pip_image_installs_the_nodes_dependencies_as_pinned():
+    """The slim image's pins: the ROS 2 wheels, numpy and PyYAML from requirements.txt (each
+    there exactly once) and docker/requirements-pip.txt, the pip-only dependencies that the
+    package.xml files declare (test_pip_requirements_are_the_projects_pins)."""
+    text = re.sub(r"\\\n", " ", (DOCKER / "Dockerfile").read_text())
+    names = re.search(r"grep -E '\^\(([^']*)\)==' +/tmp/requirements.txt > /tmp/requirements-ros",
+                      text).group(1).replace("\\[", "[").replace("\\]", "]").split("|")
+    assert f'test "$(wc -l < /tmp/requirements-ros.txt)" = {len(names)}' in text
+    lines = [ln.split("==")[0] for ln in (ROOT / "requirements.txt").read_text().splitlines()
+             if "==" in ln and not ln.startswith("#")]
+    for name in names:
+        assert lines.count(name) == 1, name
+    assert "ros-jazzy-rclpy[fastrtps]" in names and "torch" not in names
+    assert "-r /tmp/requirements-ros.txt -r /tmp/requirements-pip.txt" in text
+    assert "COPY requirements.txt docker/requirements-pip.txt /tmp/" in text
+
+
+def test_ros_dockerfile_base_copies_and_build():
+    ins = dockerfile_instructions("Dockerfile.ros")
+    assert ins[0] == ("FROM", "ros:jazzy-ros-base")
+    check_copies(ins)
     runs = " ".join(args for word, args in ins if word == "RUN")
     assert "rosdep install --from-paths /ws/src" in runs
     assert "python3 -m colcon build" in runs and "--install-base install" in runs
     assert ("WORKDIR", "/ws") in ins  # -> /ws/install, the prefix compose.yaml names
-    assert "source /ws/install/setup.bash" in (DOCKER / "entrypoint.sh").read_text()
+    entry = (DOCKER / "entrypoint.sh").read_text()
+    assert "source /ws/install/setup.bash" in entry and "/opt/ros/" in entry
     assert ("ENTRYPOINT", '["/entrypoint.sh"]') in ins
-    ignore = (DOCKER / "Dockerfile.dockerignore").read_text().split()
+    ignore = (DOCKER / "Dockerfile.ros.dockerignore").read_text().split()
     assert "*" in ignore and "!ros_ws/src/" in ignore and "!docker/" in ignore
+    assert "docker/wheelhouse" in ignore
+
+
+def package_files_module():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("package_files",
+                                                  ROOT / "tests/unit/test_package_files.py")
+    package_files = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(package_files)
+    return package_files
 
 
 def test_pip_requirements_are_the_projects_pins():
@@ -173,13 +281,9 @@ def test_pip_requirements_are_the_projects_pins():
     project = pins(ROOT / "requirements.txt")
     docker = pins(DOCKER / "requirements-pip.txt")
     assert {k: project[k] for k in docker} == docker
-    torch = re.search(r"ARG TORCH_VERSION=(\S+)", (DOCKER / "Dockerfile").read_text()).group(1)
+    torch = re.search(r"ARG TORCH_VERSION=(\S+)", (DOCKER / "Dockerfile.ros").read_text()).group(1)
     assert torch == project["torch"]
     # every pip-only dependency the package.xml files name is installed
-    import importlib.util
-    spec = importlib.util.spec_from_file_location("package_files",
-                                                  ROOT / "tests/unit/test_package_files.py")
-    package_files = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(package_files)
+    package_files = package_files_module()
     pip_only = set().union(*(package_files.declared(p)[1] for p in package_files.PACKAGES))
     assert pip_only <= set(docker) | {"torch"}
