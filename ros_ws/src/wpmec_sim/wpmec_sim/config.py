@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
+import yaml
+
 
 class ConfigError(ValueError):
     """An invalid configuration value: the message names the field, the value and the range."""
@@ -200,7 +202,6 @@ def _split_override(text: str) -> tuple[str, str]:
 
 
 def _parse_scalar(text: str) -> Any:
-    import yaml
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError:
@@ -391,7 +392,6 @@ def _yaml_problem(exc: Exception) -> str:
 
 
 def _strict_loader():
-    import yaml
 
     class StrictLoader(yaml.SafeLoader):
         """safe_load that refuses a key given twice in one mapping (safe_load keeps the last,
@@ -412,7 +412,6 @@ def _strict_loader():
 
 def load_yaml_mapping(path: str | Path) -> dict[str, Any]:
     """Read a YAML file that must hold a mapping; errors name the file."""
-    import yaml
     p = Path(path)
     try:
         text = p.read_text()

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-
+import yaml
 from wpmec_msgs_py import topics
 from wpmec_msgs_py.contract import DeviceDecisionMsg, MetricsMsg, StateMsg, UavDecisionMsg
 from wpmec_sim.config import ConfigError, make_config
@@ -60,7 +60,6 @@ class RunData:
 
 def scenario_of(bag: Bag):
     """(WpmecConfig or None, why not) from the bag's custom_data 'scenario' YAML."""
-    import yaml
     text = bag.custom_data.get('scenario')
     if not text:
         return None, 'no scenario in custom_data (not recorded by wpmec?)'

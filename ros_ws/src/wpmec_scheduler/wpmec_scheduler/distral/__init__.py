@@ -9,6 +9,6 @@ One idea per file, read in this order:
 - ``replay.py``       the replay buffer of joint transitions
 - ``policy.py``       ``MuralPolicy``: the trained networks as a ``UavPolicy``
 - ``model_io.py``     the model directory (weights.pt + card.json), loaded safely
-- ``evaluate.py``     MURAL vs random vs greedy on held-out seeds
-- ``train.py``        the training loop (Algorithms 1-2 on the batched env) and ``wpmec train``
+- ``learned.py``      what the shared training loop (``learning/train.py``) needs of MURAL
+
 """

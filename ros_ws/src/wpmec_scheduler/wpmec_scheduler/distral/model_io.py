@@ -75,22 +75,22 @@ def read_card(model_dir: str | Path, algorithm: str = ALGORITHM) -> dict:
     return card
 
 
-def card_hyperparameters(card: dict, where: str = CARD) -> DistralConfig:
+def _card_section(card: dict, key: str, cls, what: str, where: str):
+    """The validated ``cls`` in ``card[key]``; ModelError naming ``what`` otherwise."""
     try:
-        hp = from_dict(DistralConfig, card.get("hyperparameters"))
-        validate(hp)
+        value = from_dict(cls, card.get(key))
+        validate(value)
     except (ConfigError, TypeError) as exc:
-        raise ModelError(f"{where}: bad hyperparameters ({exc})") from None
-    return hp
+        raise ModelError(f"{where}: bad {what} ({exc})") from None
+    return value
+
+
+def card_hyperparameters(card: dict, where: str = CARD) -> DistralConfig:
+    return _card_section(card, "hyperparameters", DistralConfig, "hyperparameters", where)
 
 
 def card_scenario(card: dict, where: str = CARD) -> WpmecConfig:
-    try:
-        cfg = from_dict(WpmecConfig, card.get("config"))
-        validate(cfg)
-    except (ConfigError, TypeError) as exc:
-        raise ModelError(f"{where}: bad scenario configuration ({exc})") from None
-    return cfg
+    return _card_section(card, "config", WpmecConfig, "scenario configuration", where)
 
 
 def load_weights(path: Path) -> dict:

@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch.utils.tensorboard import SummaryWriter
+from tqdm import tqdm
 
 from wpmec_sim.config import WpmecConfig, to_dict, validate
 from wpmec_sim.env import WpmecEnv
@@ -323,6 +324,5 @@ def log_scalars(writer, episode, returns, efficiency, servers, violations, q_los
 
 
 def _progress(total: int, enabled: bool):
-    from tqdm import tqdm
     return tqdm(total=total, unit="episode", dynamic_ncols=True,
                 disable=(not enabled) or None, mininterval=1.0)

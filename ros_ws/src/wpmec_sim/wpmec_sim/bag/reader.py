@@ -19,8 +19,9 @@ from typing import Any, Iterable, Iterator, NamedTuple
 import yaml
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
-from mcap.reader import SeekingReader
-from mcap.records import Channel, Chunk, ChunkIndex, Footer, Header, Metadata, Schema
+from mcap.reader import NonSeekingReader, SeekingReader
+from mcap.records import Channel, Chunk, ChunkIndex, Footer, Header, Metadata, Schema, Statistics
+from mcap.records import Message as McapMessage
 from mcap.stream_reader import StreamReader
 from mcap.summary import Summary
 
@@ -164,8 +165,6 @@ def _open_mcap(path: Path, want_rosbag2_record: bool = True) -> _McapFile:
 
 def _scan_summary(path: Path, f: Any, size: int) -> Summary:
     """A summary for an MCAP written without one (not ours): one linear pass."""
-    from mcap.records import Statistics
-    from mcap.records import Message as _M
     summary = Summary()
     counts: dict[int, int] = {}
     t0, t1, n = None, None, 0
@@ -176,7 +175,7 @@ def _scan_summary(path: Path, f: Any, size: int) -> Summary:
                 summary.schemas[rec.id] = rec
             elif isinstance(rec, Channel):
                 summary.channels[rec.id] = rec
-            elif isinstance(rec, _M):
+            elif isinstance(rec, McapMessage):
                 n += 1
                 counts[rec.channel_id] = counts.get(rec.channel_id, 0) + 1
                 t0 = rec.log_time if t0 is None else min(t0, rec.log_time)
@@ -342,7 +341,6 @@ class Bag:
 
     def _unchunked(self, m: _McapFile, h: Any, channels: dict, start_ns: int | None,
                    end_ns: int | None) -> Iterator[BagMessage]:
-        from mcap.reader import NonSeekingReader
         h.seek(0)
         try:
             for _, ch, rec in NonSeekingReader(h, validate_crcs=True).iter_messages(
