@@ -58,7 +58,8 @@ class WpmecEnv:
     """The batched slot environment on the physics core (see the module docstring).
 
     ``state`` is the ``WorldState`` of all N scenarios, ``last_plan``/``last_devices``/
-    ``last_record`` describe the slot just run. ``max_slots`` truncates every scenario after
+    ``last_record`` describe the slot just run, ``last_state``/``last_decision`` what it started
+    from. ``max_slots`` truncates every scenario after
     that many slots (None: never); nothing terminates (a UAV that cannot pay is forced to charge).
     """
 
@@ -83,6 +84,8 @@ class WpmecEnv:
         self.last_plan: SlotPlan | None = None
         self.last_devices: DeviceDecision | None = None
         self.last_record: SlotRecord | None = None
+        self.last_state: WorldState | None = None          # the state the last slot started from
+        self.last_decision: UavDecision | None = None      # and the UAV decision it ran
 
     # -- reset and step (batched; the PettingZoo parallel API is parallel_env.py) ---------------
     def reset(self, seed: int | list[int] | None = None, options: dict | None = None):
@@ -97,6 +100,7 @@ class WpmecEnv:
         self.state, self.rngs = initial_state(self.config, seeds)
         self.agents = list(self.possible_agents)
         self.last_plan = self.last_devices = self.last_record = None
+        self.last_state = self.last_decision = None
         return self._observations(), {a: {} for a in self.agents}
 
     def step(self, actions, devices: DeviceDecision | None = None):
@@ -111,6 +115,7 @@ class WpmecEnv:
         plan = plan_slot(self.state, decision, self.config)
         if devices is None:
             devices = self.device_scheduler(self.state, plan, self.config)
+        self.last_state, self.last_decision = self.state, decision
         self.state, record = apply_slot(self.state, plan, devices, self.config, self.rngs)
         self.last_plan, self.last_devices, self.last_record = plan, devices, record
         rewards = self.rewards(record)
