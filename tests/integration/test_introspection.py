@@ -126,7 +126,7 @@ def parse_node_info(text):
 
 def test_node_info_matches_the_topic_registry(graph, capsys):
     registry = T.all_topics(CFG.world.num_uavs)
-    ambient = {"/parameter_events", "/rosout", T.CLOCK}
+    ambient = {"/parameter_events", "/rosout", T.CLOCK, T.DIAGNOSTICS}   # every node's health
     for node in RUNNING:
         name, s = parse_node_info(cli(capsys, "node", "info", f"/{node}", *SPIN))
         assert name == f"/{node}"
@@ -148,7 +148,8 @@ def test_node_info_matches_the_topic_registry(graph, capsys):
 def test_topic_list_is_the_registry(graph, capsys):
     want = {t.name: t.type_name for t in T.all_topics(CFG.world.num_uavs)}
     want.update({"/parameter_events": "rcl_interfaces/msg/ParameterEvent",
-                 "/rosout": "rcl_interfaces/msg/Log"})
+                 "/rosout": "rcl_interfaces/msg/Log",
+                 T.DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray"})
     lines = cli(capsys, "topic", "list", "-t", *SPIN).splitlines()
     assert dict(re.fullmatch(r"(\S+) \[(\S+)\]", ln).groups() for ln in lines) == want
     assert lines == sorted(lines)
@@ -269,7 +270,12 @@ def test_echo_state_table_is_the_published_table(graph):
 def test_echo_other_types_as_yaml(graph):
     (m,), text = echo_messages(T.METRICS)
     doc = yaml_doc(text)
-    assert [d["label"] for d in doc["layout"]["dim"]] == list(METRICS_LABELS)
+    [dim] = doc["layout"]["dim"]            # one dimension, labelled with every name
+    assert dim["size"] == dim["stride"] == len(METRICS_LABELS)
+    # like ros2 topic echo, the label is cut at 128 characters; --full-length shows it whole
+    assert len(dim["label"]) == 128 + len("...") and dim["label"].endswith("...")
+    _, text = echo_messages(T.METRICS, "--full-length")
+    assert yaml_doc(text)["layout"]["dim"][0]["label"].split(",") == list(METRICS_LABELS)
     assert doc["data"] == list(m.data) and len(doc["data"]) == len(METRICS_LABELS)
     _, text = echo_messages(T.METRICS, "--field", "data[0]")
     assert float(text.split("\n")[0]).is_integer()  # the slot index

@@ -86,8 +86,8 @@ def recorded(tmp_path_factory):
         with Graph(CFG, opt, run_dir, domain) as g:
             g.start()
             assert g.wait("simulator", 90) == 0, g.log_tail("simulator")
-            g.kill("recorder", signal.SIGINT)       # what `wpmec run` does after the simulator
-            assert g.procs["recorder"].returncode == 0, g.log_tail("recorder")
+            # the recorder ends with the run (`wpmec run` waits for it, then SIGINTs)
+            assert g.wait("recorder", 15) == 0, g.log_tail("recorder")
         summary = json.loads((run_dir / "summary.json").read_text())
         return {"dir": run_dir, "bag": run_dir / "bag", "summary": summary,
                 "published": published_by_nodes(g, summary)}
@@ -102,7 +102,8 @@ def test_bag_holds_everything_published_and_three_readers_agree(recorded):
     expected_topics = {t.name for t in T.all_topics(CFG.world.num_uavs)}
     assert set(published) == expected_topics
     assert all(published[n] == SLOTS for n in published
-               if n not in (T.DEVICE_DECISION, T.UAV_DECISION))
+               if n not in (T.DEVICE_DECISION, T.UAV_DECISION, T.RUN))
+    assert published[T.RUN] == 2            # the run's start and its end
     assert published[T.DEVICE_DECISION] == sum(s["rounds"] for s in recorded["summary"]["per_slot"])
 
     bag = open_bag(bag_dir)

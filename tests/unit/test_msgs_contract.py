@@ -132,7 +132,12 @@ def test_metrics_round_trip_exact():
     m = MetricsMsg.from_dict(metrics())
     msg = wire(m.to_msg())
     assert isinstance(msg, Float64MultiArray)
-    assert [d.label for d in msg.layout.dim] == list(METRICS_LABELS)
+    # one dimension, as MultiArrayLayout means it: size = stride = the metric count, the
+    # label the names in data order (issue 15: 28 dims of size 1 read as one element)
+    [dim] = msg.layout.dim
+    n = len(METRICS_LABELS)
+    assert (dim.size, dim.stride, msg.layout.data_offset) == (n, n, 0) == (len(msg.data), n, 0)
+    assert dim.label.split(',') == list(METRICS_LABELS)
     assert msg.data[METRICS_INDEX['efficiency']] == 1.2345678901234567e6
     back = MetricsMsg.from_msg(msg)
     assert back == m and back.to_dict() == m.to_dict() and back.slot == 12
@@ -304,8 +309,16 @@ def test_metrics_missing_label_and_bad_layout():
     e = err(MetricsMsg.from_dict, d)
     assert e.reason == 'missing' and 'wasted_devices' in str(e)
     msg = MetricsMsg.from_dict(metrics()).to_msg()
-    msg.layout.dim[3].label = 'bogus'
+    msg.layout.dim[0].label = msg.layout.dim[0].label.replace('wasted_devices', 'bogus')
     assert err(MetricsMsg.from_msg, msg).field == 'layout.dim'
+    msg = MetricsMsg.from_dict(metrics()).to_msg()
+    msg.layout.dim[0].size = 1
+    assert err(MetricsMsg.from_msg, msg).field == 'layout.dim'
+    # the layout of bags recorded before (one dim of size 1 per metric) still reads
+    from std_msgs.msg import MultiArrayDimension
+    old = MetricsMsg.from_dict(metrics()).to_msg()
+    old.layout.dim = [MultiArrayDimension(label=k, size=1, stride=1) for k in METRICS_LABELS]
+    assert MetricsMsg.from_msg(old) == MetricsMsg.from_dict(metrics())
     msg = MetricsMsg.from_dict(metrics()).to_msg()
     msg.data = array.array('d', list(msg.data)[:-1])
     assert err(MetricsMsg.from_msg, msg).field == 'data'

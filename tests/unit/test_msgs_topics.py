@@ -24,12 +24,14 @@ INF = {'sec': 9223372036, 'nsec': 854775807}
 
 def test_registry_names_and_types():
     assert set(tp.TOPICS) == {'/wpmec/state', '/wpmec/decision/devices', '/wpmec/decision/uavs',
-                              '/wpmec/metrics', '/clock', '/wpmec/markers', '/wpmec/path/uav_<u>'}
+                              '/wpmec/metrics', '/clock', '/wpmec/markers', '/wpmec/path/uav_<u>',
+                              '/wpmec/run'}
     expected = {tp.STATE: 'sensor_msgs/msg/PointCloud2',
                 tp.DEVICE_DECISION: 'sensor_msgs/msg/PointCloud2',
                 tp.UAV_DECISION: 'sensor_msgs/msg/PointCloud2',
                 tp.METRICS: 'std_msgs/msg/Float64MultiArray', tp.CLOCK: 'rosgraph_msgs/msg/Clock',
-                tp.MARKERS: 'visualization_msgs/msg/MarkerArray', tp.UAV_PATH: 'nav_msgs/msg/Path'}
+                tp.MARKERS: 'visualization_msgs/msg/MarkerArray', tp.UAV_PATH: 'nav_msgs/msg/Path',
+                tp.RUN: 'diagnostic_msgs/msg/DiagnosticStatus'}
     for name, t in tp.TOPICS.items():
         assert t.name == name and t.type_name == expected[name]
         cls = t.msg_class
@@ -51,7 +53,10 @@ def test_uav_path_topics():
         tp.uav_path_topic(-1)
     names = [t.name for t in tp.all_topics(2)]
     assert names[-2:] == ['/wpmec/path/uav_0', '/wpmec/path/uav_1'] and tp.UAV_PATH not in names
-    assert len(names) == len(set(names)) == 8
+    assert len(names) == len(set(names)) == 9
+    # /diagnostics is found by name but is not one of the run's recorded topics
+    assert tp.topic('/diagnostics').type_name == 'diagnostic_msgs/msg/DiagnosticArray'
+    assert '/diagnostics' not in names
 
 
 def test_qos_profiles():
@@ -60,6 +65,10 @@ def test_qos_profiles():
         assert q.reliability == ReliabilityPolicy.RELIABLE
         if name in (tp.MARKERS, tp.UAV_PATH):   # drawn from the state: no history
             assert q.durability == DurabilityPolicy.VOLATILE
+        elif name == tp.RUN:    # latched: the latest announcement, however late a node joins
+            assert q.durability == DurabilityPolicy.TRANSIENT_LOCAL and q.depth == 1
+            assert q.lifespan.nanoseconds == 0
+            continue
         else:
             # transient_local with a lifespan: a restarted recorder gets the last HISTORY_S s
             assert q.durability == DurabilityPolicy.TRANSIENT_LOCAL

@@ -61,6 +61,8 @@ class RunOptions:
     faults: FaultParams | None = None   # a lossy link for the decisions (fault_injector)
     # more /wpmec/state subscribers (a test's observer) that the simulator waits for before slot 0
     extra_state_subscribers: int = 0
+    # the nodes that follow the run stay up when it ends, for the simulator's next world
+    stay_up: bool = False
 
 
 def node_parameters(cfg: WpmecConfig, opt: RunOptions) -> dict[str, dict]:
@@ -85,11 +87,15 @@ def node_parameters(cfg: WpmecConfig, opt: RunOptions) -> dict[str, dict]:
             params["recorder"]["chunk_size"] = opt.bag_chunk_size
         if opt.record_topics:
             params["recorder"]["topics"] = opt.record_topics
+    if opt.stay_up:
+        for name in params:
+            if name != "simulator":
+                params[name]["stay_up"] = True
     if opt.faults is not None:
         params["fault_injector"] = {
             **flatten(opt.faults), "slot_length": cfg.world.slot_length,
             "summary_path": str(Path(opt.summary_path).with_name("faults.json"))
-            if opt.summary_path else ""}
+            if opt.summary_path else "", **({"stay_up": True} if opt.stay_up else {})}
     return params
 
 

@@ -90,8 +90,11 @@ def _fresh_bag_dir(bag_dir: Path) -> None:
 
 
 def _stop_recorder(graph: Graph, bag_dir: Path) -> str | None:
-    """SIGINT the recorder (it drains, closes the bag, exits); an error text or None."""
-    graph.kill("recorder", signal.SIGINT)
+    """Let the recorder end with the run (it closes the bag once it has the last slot, and the
+    simulator waited for that), SIGINT it if it has not (it drains, closes, exits); an error
+    text or None."""
+    if graph.wait("recorder", timeout=15) is None:
+        graph.kill("recorder", signal.SIGINT)
     code = graph.procs["recorder"].returncode
     if code != 0:
         return f"the recorder exited with code {code}:\n{graph.log_tail('recorder')}"

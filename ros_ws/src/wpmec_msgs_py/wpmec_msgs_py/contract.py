@@ -41,6 +41,7 @@ __all__ = [
     'MetricsMsg',
     'InputGuard',
     'metrics_plot_path',
+    'METRICS_DIM_LABEL',
     # re-exported schemas
     'FieldSpec', 'STATE_FIELDS', 'STATE_DTYPE', 'DEVICE_FIELDS', 'DEVICE_DTYPE', 'UAV_FIELDS',
     'UAV_DTYPE', 'DEVICE_DECISION_FIELDS', 'DEVICE_DECISION_DTYPE', 'UAV_DECISION_FIELDS',
@@ -399,6 +400,9 @@ class UavDecisionMsg(_ArrayDataclass):
 # ---------------------------------------------------------------------------------------------
 # /wpmec/metrics
 
+#: layout.dim[0].label of /wpmec/metrics: the metric names in data order, joined by commas.
+METRICS_DIM_LABEL = ','.join(METRICS_LABELS)
+
 
 def metrics_plot_path(label: str, topic: str = '/wpmec/metrics') -> str:
     """Where a plotting tool finds a metric: e.g. '/wpmec/metrics/data[8]' for efficiency."""
@@ -408,8 +412,10 @@ def metrics_plot_path(label: str, topic: str = '/wpmec/metrics') -> str:
 @dataclass(eq=False)
 class MetricsMsg(_ArrayDataclass):
     """One slot's metrics, keyed by METRICS_LABELS (all of them, nothing else). On the wire a
-    Float64MultiArray: data[i] is the metric METRICS_LABELS[i], layout.dim[i].label its name
-    (size 1, stride 1)."""
+    Float64MultiArray of one dimension, as MultiArrayLayout means it: ``layout.dim[0]`` has
+    size = stride = len(METRICS_LABELS) and its label is METRICS_LABELS joined by commas
+    (``METRICS_DIM_LABEL``): name i labels data[i]. ``from_msg`` also reads the layout of bags
+    recorded before (one dim per metric, size 1, stride 1, each labelled with its name)."""
 
     values: dict[str, float]
 
@@ -458,15 +464,24 @@ class MetricsMsg(_ArrayDataclass):
 
     def to_msg(self) -> Float64MultiArray:
         msg = Float64MultiArray()
+        n = len(METRICS_LABELS)
         msg.layout = MultiArrayLayout(
-            dim=[MultiArrayDimension(label=k, size=1, stride=1) for k in METRICS_LABELS],
-            data_offset=0)
+            dim=[MultiArrayDimension(label=METRICS_DIM_LABEL, size=n, stride=n)], data_offset=0)
         msg.data = array.array('d', self.to_array().tobytes())
         return msg
 
     @classmethod
     def from_msg(cls, msg: Float64MultiArray) -> MetricsMsg:
-        labels = tuple(d.label for d in msg.layout.dim)
+        dims = msg.layout.dim
+        if len(dims) == 1:
+            labels = tuple(dims[0].label.split(','))
+            n = len(labels)
+            if labels == METRICS_LABELS and (dims[0].size != n or dims[0].stride != n):
+                raise ContractError('layout.dim', 'size',
+                                    f'size {dims[0].size} and stride {dims[0].stride}, '
+                                    f'expected {n} and {n}')
+        else:   # the layout of bags recorded before: one dim (size 1) per metric
+            labels = tuple(d.label for d in dims)
         if labels != METRICS_LABELS:
             missing = [k for k in METRICS_LABELS if k not in labels]
             extra = [k for k in labels if k not in METRICS_INDEX]

@@ -117,8 +117,8 @@ UAV_DECISION_FIELDS: tuple[FieldSpec, ...] = (
 )
 UAV_DECISION_DTYPE = schema_dtype(UAV_DECISION_FIELDS)
 
-#: /wpmec/metrics: entry i of Float64MultiArray.data is METRICS_FIELDS[i]; layout.dim[i].label
-#: carries its label. (label, meaning and unit).
+#: /wpmec/metrics: entry i of Float64MultiArray.data is METRICS_FIELDS[i]; layout.dim[0].label
+#: carries the labels, joined by commas. (label, meaning and unit).
 METRICS_FIELDS: tuple[tuple[str, str], ...] = (
     ('slot', 'slot index t'),
     ('sim_time', 'simulation time slot * T, s'),

@@ -169,12 +169,12 @@ def path_size(poses: int) -> int:
 
 
 def metrics_size(n: int = len(METRICS_LABELS)) -> int:
-    """std_msgs/Float64MultiArray of the metrics vector (one labelled dimension per entry)."""
+    """std_msgs/Float64MultiArray of the metrics vector (one dimension, labelled with the first
+    ``n`` metric names joined by commas: contract.MetricsMsg)."""
     c = _Cdr()
-    c.prim(4)
-    for label in METRICS_LABELS[:n]:
-        c.string(label)
-        c.prim(4, 2)             # size, stride
+    c.prim(4)                    # one dimension
+    c.string(','.join(METRICS_LABELS[:n]))
+    c.prim(4, 2)                 # size, stride
     c.prim(4)                    # data_offset
     c.seq(n, 8, 8)
     return c.total

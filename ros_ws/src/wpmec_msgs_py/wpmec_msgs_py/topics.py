@@ -27,7 +27,8 @@ from .schema import (
 
 __all__ = [
     'Topic', 'TOPICS', 'topic', 'all_topics', 'message_class', 'uav_path_topic',
-    'STATE', 'DEVICE_DECISION', 'UAV_DECISION', 'METRICS', 'CLOCK', 'MARKERS', 'UAV_PATH',
+    'STATE', 'DEVICE_DECISION', 'UAV_DECISION', 'METRICS', 'CLOCK', 'MARKERS', 'UAV_PATH', 'RUN',
+    'DIAGNOSTICS', 'DIAGNOSTICS_TOPIC', 'FAULT_INJECTOR',
     'SIMULATOR', 'DEVICE_SCHEDULER', 'POLICY', 'RECORDER', 'RVIZ',
     'QOS_DEPTH', 'CLOCK_DEPTH', 'HISTORY_S', 'qos_to_rosbag2', 'qos_from_rosbag2', 'qos_summary',
     'RMW_DURATION_INFINITE', 'METRICS_LABELS', 'topics_markdown',
@@ -39,6 +40,9 @@ DEVICE_SCHEDULER = 'device_scheduler'
 POLICY = 'policy'
 RECORDER = 'recorder'
 RVIZ = 'rviz2'
+FAULT_INJECTOR = 'fault_injector'
+#: The publisher column of /diagnostics: every wpmec node publishes its own health there.
+EVERY_NODE = 'every wpmec node'
 
 #: keep_last depth of the data topics. Reliable keep_last loses a sample only when a reader
 #: falls more than ``depth`` samples behind (its history overwrites the oldest), so a burst of
@@ -86,6 +90,16 @@ def _reliable(depth: int) -> QoSProfile:
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL,
                       lifespan=Duration(seconds=HISTORY_S),
+                      liveliness=LivelinessPolicy.AUTOMATIC)
+
+
+def _latched() -> QoSProfile:
+    """/wpmec/run's profile: reliable, transient_local, keep_last(1), no lifespan: the latest
+    announcement of the world reaches every node that joins while the simulator runs, however
+    late (ROS's "latched" topic, as /tf_static)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL,
                       liveliness=LivelinessPolicy.AUTOMATIC)
 
 
@@ -175,6 +189,8 @@ CLOCK = '/clock'
 MARKERS = '/wpmec/markers'
 #: Template of the per-UAV path topics; ``uav_path_topic(u)`` gives a concrete one.
 UAV_PATH = '/wpmec/path/uav_<u>'
+RUN = '/wpmec/run'
+DIAGNOSTICS = '/diagnostics'
 
 _TABLE_LAYOUT = ('PointCloud2 table: height 1, width = rows, packed little-endian fields, '
                  'header.stamp = slot * T, frame map')
@@ -194,12 +210,17 @@ TOPICS: dict[str, Topic] = {t.name: t for t in (
     Topic(UAV_DECISION, 'sensor_msgs/msg/PointCloud2', _reliable(QOS_DEPTH), POLICY,
           (DEVICE_SCHEDULER, SIMULATOR, RECORDER),
           'UAV side of alternation round i: beta and waypoint per UAV; '
-          'final = 1 on the round the simulator applies.',
+          'final = 1 on the round the simulator applies. A waypoint is a request: the simulator '
+          'flies each UAV toward it, clamped to the area [0, area_side]^2 and to the reach of '
+          'one slot (uav.max_speed * T from where the UAV is; physics.clamp_waypoints); the position reached is the next '
+          'state\'s UAV row (and the last pose of /wpmec/path/uav_<u>).',
           fields=UAV_DECISION_FIELDS, layout=_TABLE_LAYOUT),
     Topic(METRICS, 'std_msgs/msg/Float64MultiArray', _reliable(QOS_DEPTH), SIMULATOR,
           (RECORDER,),
           'Per-slot metrics after the physics step; data[i] is METRICS_LABELS[i].',
-          layout='data[i] = metric i; layout.dim[i].label = its name (size 1, stride 1)'),
+          layout=f'one layout.dim: label = the {len(METRICS_LABELS)} metric names joined by '
+                 f'commas (name i labels data[i]), size = stride = {len(METRICS_LABELS)}; '
+                 'data_offset 0'),
     Topic(CLOCK, 'rosgraph_msgs/msg/Clock', _reliable(CLOCK_DEPTH), SIMULATOR,
           (DEVICE_SCHEDULER, POLICY, RECORDER),
           'Simulation time slot * T, for nodes with use_sim_time (rclpy subscribes best effort, '
@@ -211,9 +232,32 @@ TOPICS: dict[str, Topic] = {t.name: t for t in (
           layout='namespaces devices, uavs, uav_labels, aps, laser; frame map'),
     Topic(UAV_PATH, 'nav_msgs/msg/Path', _live(QOS_DEPTH), SIMULATOR,
           (RECORDER, RVIZ),
-          'Trajectory flown so far by UAV u, one topic per UAV.',
-          layout='poses[k].pose.position = waypoint k; frame map'),
+          'Trajectory flown so far by UAV u (its last sizes.PATH_POSES positions), one topic '
+          'per UAV: the positions reached, not the waypoints requested.',
+          layout='poses[k].pose.position = where UAV u was at the end of a slot, '
+                 'poses[k].header.stamp = that slot * T (the last pose: header.stamp); frame map'),
+    Topic(RUN, 'diagnostic_msgs/msg/DiagnosticStatus', _latched(), SIMULATOR,
+          (DEVICE_SCHEDULER, POLICY, RECORDER, FAULT_INJECTOR),
+          'The world the simulator runs: an id chosen when it starts a new world (kept in its '
+          'checkpoint: a resumed simulator keeps it), sent at start and again, state ended, '
+          'after its last slot. On a new id the decision nodes start over (a new world, not '
+          'stale slots); on ended every node but the simulator ends (unless its parameter '
+          'stay_up is true), the recorder once it has recorded the last slot.',
+          layout='name "wpmec run", hardware_id = run id (16 hex digits), message = state; '
+                 'values run_id, state (running|ended), seed, slots, resumed, last_slot '
+                 '(ended only)'),
 )}
+
+#: /diagnostics is the ROS convention's topic, not a topic of the run's data: every wpmec
+#: node publishes on it (not recorded by default: ``topic`` finds it, ``all_topics`` does not
+#: list it). ``wpmec_msgs_py.health`` says what a status holds.
+DIAGNOSTICS_TOPIC = Topic(
+    DIAGNOSTICS, 'diagnostic_msgs/msg/DiagnosticArray', _live(100), EVERY_NODE, (SIMULATOR,),
+    'Node health: each node\'s counters (published, dropped by topic and reason, deadline '
+    'misses, fallbacks, restarts, latency) once a second, when a run ends and at exit; the '
+    'simulator gathers them into summary.json ("nodes").',
+    layout='status[0]: name = node, hardware_id wpmec, message running|run ended|exited, '
+           'values = counters (wpmec_msgs_py.health)')
 
 
 def uav_path_topic(u: int) -> Topic:
@@ -227,6 +271,8 @@ def topic(name: str) -> Topic:
     """The registry entry of a concrete topic name, per-UAV path topics included."""
     if name in TOPICS and name != UAV_PATH:
         return TOPICS[name]
+    if name == DIAGNOSTICS:
+        return DIAGNOSTICS_TOPIC
     prefix = UAV_PATH.split('<u>')[0]
     if name.startswith(prefix) and name[len(prefix):].isdigit():
         return uav_path_topic(int(name[len(prefix):]))
@@ -368,19 +414,21 @@ def topics_markdown() -> str:
         '| topic | type | QoS | publisher | subscribers | fields |',
         '|---|---|---|---|---|---|',
     ]
-    for t in TOPICS.values():
+    for t in (*TOPICS.values(), DIAGNOSTICS_TOPIC):
         lines.append('| ' + ' | '.join((
             f'`{t.name}`', f'`{t.type_name}`', qos_summary(t.qos), t.publisher,
             ', '.join(t.subscribers), _fields_cell(t))) + ' |')
     lines += ['', '## What each topic carries', '']
-    for t in TOPICS.values():
+    for t in (*TOPICS.values(), DIAGNOSTICS_TOPIC):
         lines.append(f'- `{t.name}`: {t.description}')
     lines += [
         '',
         '## Metrics',
         '',
-        f'`{METRICS}` is a `std_msgs/msg/Float64MultiArray`; `layout.dim[i].label` names `data[i]`, '
-        f'so a plotting tool reaches a metric at `{METRICS}/data[i]`.',
+        f'`{METRICS}` is a `std_msgs/msg/Float64MultiArray` of one dimension: `layout.dim[0]` has '
+        f'size and stride {len(METRICS_LABELS)} and its `label` is the metric names in order, '
+        "joined by commas (`slot,sim_time,...`): name i labels `data[i]`. A plotting tool "
+        f'reaches a metric at `{METRICS}/data[i]`.',
         '',
         '| i | label | plot path | meaning |',
         '|---|---|---|---|',

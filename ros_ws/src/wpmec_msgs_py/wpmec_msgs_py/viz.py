@@ -303,20 +303,29 @@ def uav_path(points: Any, stamp: Time, *, pose_stamps: list[Time] | None = None,
 
 
 def uav_path_cdr(points: Any, stamp: Time, *, pose_stamps: list[Time] | None = None,
-                 frame_id: str = FRAME_ID) -> bytes:
+                 pose_times_ns: Any = None, frame_id: str = FRAME_ID) -> bytes:
     """``serialize_message(uav_path(...))`` written with numpy (a publisher takes the bytes as
     is). Why: uav_path builds a PoseStamped, a Header, a Pose, a Point and a Quaternion per
     pose, and the simulator publishes the last 500 poses of every UAV every slot: 16 paths of
     500 poses cost 327 ms of CPU a slot (U = 16, any M, from slot 500 on; 2-core VM), more than
-    the physics at M = 10,000; this costs 1.8 ms."""
+    the physics at M = 10,000; this costs 1.8 ms.
+
+    Each pose's stamp: ``pose_stamps`` (Time messages) or ``pose_times_ns`` (integer
+    nanoseconds, an array: what a simulator keeps per pose), else the message's ``stamp``."""
     q = _xyz('points', points)
     k = q.shape[0]
-    if pose_stamps is not None and len(pose_stamps) != k:
-        raise ValueError(f'pose_stamps: {len(pose_stamps)} stamps for {k} points')
-    sec = np.array([s.sec for s in pose_stamps] if pose_stamps is not None else [stamp.sec] * k,
-                   dtype='<i4')
-    nsec = np.array([s.nanosec for s in pose_stamps] if pose_stamps is not None
-                    else [stamp.nanosec] * k, dtype='<u4')
+    if pose_times_ns is not None:
+        ns = np.asarray(pose_times_ns, dtype=np.int64)
+        if ns.shape != (k,):
+            raise ValueError(f'pose_times_ns: shape {ns.shape} for {k} points')
+        sec, nsec = (ns // 1_000_000_000).astype('<i4'), (ns % 1_000_000_000).astype('<u4')
+    else:
+        if pose_stamps is not None and len(pose_stamps) != k:
+            raise ValueError(f'pose_stamps: {len(pose_stamps)} stamps for {k} points')
+        sec = np.array([s.sec for s in pose_stamps] if pose_stamps is not None
+                       else [stamp.sec] * k, dtype='<i4')
+        nsec = np.array([s.nanosec for s in pose_stamps] if pose_stamps is not None
+                        else [stamp.nanosec] * k, dtype='<u4')
     w = _CdrWriter()
     w.header(stamp, frame_id)
     w.put('I', k, align=4)

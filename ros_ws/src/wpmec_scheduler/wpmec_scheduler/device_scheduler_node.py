@@ -28,13 +28,15 @@ class DeviceSchedulerParams:
 class DeviceSchedulerNode(DecisionNode):
     def __init__(self):
         super().__init__("device_scheduler", DeviceSchedulerParams, "scheduler.")
-        self.protocol = DeviceSchedulerProtocol(
-            self.cfg, make_device_scheduler(self.params.device_side))
+        self.protocol = self.new_protocol()
         self.pub = self.publisher(T.DEVICE_DECISION)
         self.subscribe(T.STATE, self._on_state)
         self.subscribe(T.UAV_DECISION, self._on_uavs)
         self.get_logger().info(f"device_scheduler: device side {self.params.device_side}, "
                                f"tau rule {self.cfg.scheduling.tau_rule}")
+
+    def new_protocol(self, seed: int | None = None) -> DeviceSchedulerProtocol:
+        return DeviceSchedulerProtocol(self.cfg, make_device_scheduler(self.params.device_side))
 
     def _on_state(self, msg):
         m = self.guard.accept(T.STATE, StateMsg.from_msg, msg, self.slot_length,

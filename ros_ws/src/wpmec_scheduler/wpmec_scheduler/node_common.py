@@ -1,5 +1,7 @@
 """What the device-scheduler and policy nodes share: the scenario parameters and sim time, and
-``DecisionNode``, which carries a protocol's answers (protocols.py) to the graph."""
+``DecisionNode``, which carries a protocol's answers (protocols.py) to the graph, follows the
+run (a new world: a new protocol, counted in ``restarts``; the run's end: exit 0 unless
+``stay_up``) and times its input handling (``latency_s`` on /diagnostics)."""
 from __future__ import annotations
 
 from rclpy.parameter import Parameter
@@ -46,11 +48,26 @@ class DecisionNode(WpmecNode):
         self.slot_length = self.cfg.world.slot_length
         self.guard = InputGuard(self.get_logger())
         self.pub: CountingPublisher | None = None
+        self.protocol = None
+        self.follow_run()
+
+    def new_protocol(self, seed: int | None = None):
+        """The node's protocol for a new world of seed ``seed`` (None: the scenario's), at start
+        and on every new run id."""
+        raise NotImplementedError
+
+    def on_new_run(self, info) -> None:
+        self.protocol = self.new_protocol(info.seed)
 
     def subscribe(self, name: str, callback) -> None:
-        """Subscribe ``callback`` to the registry topic ``name`` (its type, subscriber QoS)."""
+        """Subscribe ``callback`` to the registry topic ``name`` (its type, subscriber QoS);
+        its handling time counts into ``latency``."""
         t = T.topic(name)
-        self.create_subscription(t.msg_class, t.name, callback, t.subscriber_qos)
+
+        def timed(msg):
+            with self.latency.time():
+                callback(msg)
+        self.create_subscription(t.msg_class, t.name, timed, t.subscriber_qos)
 
     def carry_out(self, answer: Answer) -> None:
         """Publish the answer's message, or count its drop on the dropped message's topic."""

@@ -34,16 +34,20 @@ class PolicyNode(DecisionNode):
         super().__init__("policy", PolicyParams, "policy.")
         single_thread_inference()
         try:
-            policy, _ = make_algorithm(self.params.algorithm, self.cfg,
-                                       self.params.model_dir or None)
+            self.policy, _ = make_algorithm(self.params.algorithm, self.cfg,
+                                            self.params.model_dir or None)
         except (ValueError, OSError) as exc:
             raise ConfigError(f"policy.model_dir: {exc}") from None
-        policy.reset(1, self.cfg.world.seed)
-        self.protocol = PolicyProtocol(self.cfg, policy)
+        self.protocol = self.new_protocol()
         self.pub = self.publisher(T.UAV_DECISION)
         self.subscribe(T.STATE, self._on_state)
         self.subscribe(T.DEVICE_DECISION, self._on_devices)
         self.get_logger().info(f"policy: {self.params.algorithm}")
+
+    def new_protocol(self, seed: int | None = None) -> PolicyProtocol:
+        """A new world: the policy starts from its initial state, as at a run's start."""
+        self.policy.reset(1, self.cfg.world.seed if seed is None else seed)
+        return PolicyProtocol(self.cfg, self.policy)
 
     def _on_state(self, msg):
         m = self.guard.accept(T.STATE, StateMsg.from_msg, msg, self.slot_length,

@@ -4,7 +4,9 @@ continues the same world instead of drawing a new one.
 Two files, written after every completed slot:
 
 * ``<path>`` (``.npz``, no pickles): the ``WorldState`` arrays, each environment's RNG state, the
-  coordinator's miss counter and a fingerprint of the scenario. It is written to a temporary file
+  coordinator's miss counter, the run id of the world (/wpmec/run: a resumed simulator keeps
+  it; a checkpoint written before run ids has none, and resumes under a new one) and a
+  fingerprint of the scenario. It is written to a temporary file
   and renamed over the old one (``os.replace`` is atomic), so a SIGKILL at any moment leaves
   either the previous or the new checkpoint, never half of one.
 * ``<path>.slots.jsonl``: one JSON line of metrics per completed slot, appended, so the run's
@@ -45,6 +47,7 @@ class Checkpoint:
     rngs: list[np.random.Generator]
     deadline_misses: int
     slot_metrics: list[dict]
+    run_id: str = ""
 
 
 def scenario_fingerprint(cfg: WpmecConfig) -> str:
@@ -64,8 +67,9 @@ def remove_checkpoint(path: str | os.PathLike) -> None:
 class CheckpointWriter:
     """Appends each completed slot's metrics and replaces the checkpoint with the new world."""
 
-    def __init__(self, path: str | os.PathLike, cfg: WpmecConfig):
+    def __init__(self, path: str | os.PathLike, cfg: WpmecConfig, run_id: str = ""):
         self.path = Path(path)
+        self.run_id = run_id
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.fingerprint = scenario_fingerprint(cfg)
         self._journal = journal_path(self.path).open("a", encoding="utf-8")
@@ -74,7 +78,7 @@ class CheckpointWriter:
         self._journal.write(json.dumps(metrics) + "\n")
         self._journal.flush()
         meta = {"format": FORMAT, "slot": int(state.slot), "scenario": self.fingerprint,
-                "deadline_misses": int(deadline_misses),
+                "deadline_misses": int(deadline_misses), "run_id": self.run_id,
                 "rngs": [r.bit_generator.state for r in rngs]}
         buf = io.BytesIO()
         np.savez(buf, meta=np.array(json.dumps(meta)),
@@ -118,8 +122,10 @@ def load_checkpoint(path: str | os.PathLike, cfg: WpmecConfig) -> Checkpoint | N
     if slot < 0 or len(rngs) != 1 or state.device_energy.shape != (1, cfg.world.num_devices) \
             or state.uav_energy.shape != (1, cfg.world.num_uavs):
         raise CheckpointError(f"{where} does not fit the scenario; delete it")
+    run_id = meta.get("run_id")
     return Checkpoint(state=state, rngs=rngs, deadline_misses=misses,
-                      slot_metrics=_read_journal(journal_path(path), slot, where))
+                      slot_metrics=_read_journal(journal_path(path), slot, where),
+                      run_id=run_id if isinstance(run_id, str) else "")
 
 
 def read_slot_journal(path: str | os.PathLike) -> list[dict]:

@@ -7,6 +7,10 @@ CDR bytes, nothing is decoded on the way) and, per ``FaultParams``, drops it or 
 on ``name`` after its delay. Delayed messages wait in a heap served by one thread, so a delay
 costs no executor wake-ups, and their order can change under jitter, as on a real network.
 
+``drop``, ``delay`` and ``jitter`` can be set on the running node (``ros2 param set``): they
+apply to the next message. It follows the run (/wpmec/run): it exits 0 when the run ends,
+unless ``stay_up``.
+
 At exit it prints, per topic, what it relayed, dropped and delayed, and what was still waiting
 out its delay (undelivered), and writes the slots of the dropped messages to ``summary_path``
 (JSON) for the tests to compare with the simulator's misses.
@@ -30,9 +34,11 @@ from wpmec_msgs_py.tables import stamp_to_slot
 from .config import ConfigError, param, validate
 from .faults import FaultModel, FaultParams
 from .node_main import WpmecNode, run_node
-from .ros_params import declare_dataclass, read_dataclass
+from .ros_params import declare_dataclass, read_dataclass, watch_parameters
 
 DECISION_TOPICS = (T.DEVICE_DECISION, T.UAV_DECISION)
+#: FaultParams that can be set on a running injector (the others are read-only).
+DYNAMIC_PARAMS = frozenset({"drop", "delay", "jitter"})
 
 
 @dataclass(frozen=True)
@@ -48,7 +54,7 @@ class InjectorParams:
 class FaultInjectorNode(WpmecNode):
     def __init__(self):
         super().__init__("fault_injector")
-        declare_dataclass(self, FaultParams)
+        declare_dataclass(self, FaultParams, dynamic=DYNAMIC_PARAMS)
         declare_dataclass(self, InjectorParams)
         self.faults: FaultParams = read_dataclass(self, FaultParams)
         self.params: InjectorParams = read_dataclass(self, InjectorParams)
@@ -74,8 +80,23 @@ class FaultInjectorNode(WpmecNode):
                                      t.subscriber_qos, raw=True)
         self._sender = threading.Thread(target=self._send_due, daemon=True)
         self._sender.start()
+        watch_parameters(self, FaultParams, "", lambda: self.faults, self._apply_faults)
+        self.follow_run()
         self.get_logger().info(f"fault_injector: {names}: drop {self.faults.drop}, delay "
                                f"{self.faults.delay} s + U(0, {self.faults.jitter}) s")
+
+    def _apply_faults(self, new: FaultParams) -> None:
+        """New drop / delay / jitter: from the next message on (the draws' RNG goes on)."""
+        self.faults = self.model.params = new
+        self.get_logger().info(f"now: drop {new.drop}, delay {new.delay} s + U(0, "
+                               f"{new.jitter}) s")
+
+    def counters(self) -> dict:
+        c = super().counters()
+        c["relayed"] = dict(self.relayed)
+        c["dropped"] = {name: {"injected_drop": n} for name, n in self.dropped.items()}
+        c["delayed"] = sum(self.delayed.values())
+        return c
 
     def _relay(self, name):
         def on_message(data: bytes) -> None:

@@ -9,6 +9,12 @@ does not notice the signal within ``EXIT_GRACE_S`` ends the process with 1, and 
 the report) that does not finish within ``EXIT_GRACE_S`` ends it with the exit code it would have
 had. (Seen a few times in the test suite: Fast DDS 2.14 waiting in
 ``DomainParticipant::set_listener`` while rmw destroys the participant, for more than 10 s.)
+
+Health and the run: every node publishes its counters on /diagnostics (``publish_health``,
+once a second, when a run ends and at exit; ``wpmec_msgs_py.health``). A node that
+``follow_run``s takes /wpmec/run: on a new run id (a new world) it calls ``on_new_run`` (the
+decision nodes start over), on the run's end ``on_run_end``: it reports its counters with
+``ended_run`` and, unless its parameter ``stay_up`` is true, its work is done (exit 0).
 """
 from __future__ import annotations
 
@@ -16,22 +22,38 @@ import os
 import signal
 import sys
 import threading
+import time
 from collections import Counter
-from typing import Callable
+from dataclasses import dataclass
+from typing import Any, Callable
 
 import rclpy
 import rclpy.task
+from builtin_interfaces.msg import Time
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from wpmec_msgs_py import topics as T
 from wpmec_msgs_py.contract import InputGuard
+from wpmec_msgs_py.health import (LatencyStat, RunInfo, health_array, health_to_status,
+                                  run_from_msg)
 
-from .config import ConfigError
+from .config import ConfigError, param
+from .ros_params import declare_dataclass, read_dataclass
 
 POLL_S = 0.1          # how often the main loop looks at the stop request when idle
 EXIT_GRACE_S = 5.0    # the longest the loop may take to notice a stop, or the teardown to finish
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+HEALTH_PERIOD_S = 1.0  # how often a node publishes its counters on /diagnostics
+HEALTH_FLUSH_S = 0.5   # the longest a node waits for its last status to be acknowledged
+
+
+@dataclass(frozen=True)
+class FollowerParams:
+    """What a node that follows the run (/wpmec/run) does when the run ends."""
+    stay_up: bool = param(False, "stay up when the run ends and start over on the simulator's "
+                          "next world (a new run id); false: exit 0 when the run ends")
 
 
 class StopRequest:
@@ -75,7 +97,13 @@ class StopRequest:
                 self._timer = None
 
     def teardown(self) -> None:
-        """The node's work is done; the destruction of the node and context is timed."""
+        """The node's work is done; the destruction of the node and context is timed. A stop
+        signal from now on is ignored: the process is ending anyway, and at interpreter
+        finalization Python puts back the default handlers, under which a SIGINT (a
+        supervisor stopping a node that has just ended by itself with its run) would end it
+        with -2 instead of its exit code."""
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, signal.SIG_IGN)
         with self._lock:
             self._start("the middleware teardown did not finish")
 
@@ -128,6 +156,85 @@ class WpmecNode(Node):
         self.guard: InputGuard | None = None
         self.published: Counter[str] = Counter()
         self.done: rclpy.task.Future | None = None
+        self.latency = LatencyStat()     # handling time of the node's input
+        self.restarts = 0                # worlds started over (decision nodes), resumes
+        self.run_info: RunInfo | None = None
+        self.stay_up = False
+        self._ended_run: str | None = None
+        t = T.topic(T.DIAGNOSTICS)
+        self._health_pub = self.create_publisher(t.msg_class, t.name, t.qos)
+        self._health_timer = self.create_timer(HEALTH_PERIOD_S, self.publish_health)
+
+    # -- health ---------------------------------------------------------------------------------
+    def counters(self) -> dict[str, Any]:
+        """What the node reports on /diagnostics (``wpmec_msgs_py.health``)."""
+        c: dict[str, Any] = {"published": dict(self.published),
+                             "dropped": self.guard.summary() if self.guard is not None else {},
+                             "restarts": self.restarts}
+        if self.latency.count:
+            c["latency_s"] = self.latency.as_dict()
+        if self.run_info is not None:
+            c["run_id"] = self.run_info.run_id
+        return c
+
+    def publish_health(self, message: str = "running", **extra: Any) -> None:
+        status = health_to_status(self.get_name(), {**self.counters(), **extra}, message)
+        ns = time.time_ns()
+        try:
+            self._health_pub.publish(health_array(
+                status, Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)))
+        except Exception:   # noqa: BLE001 - the context is gone (a stop during shutdown)
+            pass
+
+    def flush_health(self, timeout: float = HEALTH_FLUSH_S) -> None:
+        try:
+            self._health_pub.wait_for_all_acked(Duration(seconds=timeout))
+        except Exception:   # noqa: BLE001
+            pass
+
+    # -- the run ----------------------------------------------------------------------------------
+    def follow_run(self, subscribe: bool = True) -> None:
+        """Declare ``stay_up`` and take /wpmec/run (``subscribe=False``: the node hands each
+        announcement to ``take_run`` itself, as the recorder, which takes it raw)."""
+        declare_dataclass(self, FollowerParams)
+        self.stay_up = read_dataclass(self, FollowerParams).stay_up
+        if self.done is None:
+            self.done = rclpy.task.Future()
+        if subscribe:
+            t = T.topic(T.RUN)
+            self.create_subscription(t.msg_class, t.name, self._on_run_msg, t.qos)
+
+    def _on_run_msg(self, msg) -> None:
+        info = run_from_msg(msg)
+        if info is not None:
+            self.take_run(info)
+
+    def take_run(self, info: RunInfo) -> None:
+        """A /wpmec/run announcement: a new world (logged once, counted) or the end of this
+        one."""
+        known = self.run_info
+        if known is not None and info.run_id != known.run_id:
+            self.restarts += 1
+            self.get_logger().warning(f"new world: run {info.run_id} (was {known.run_id}); "
+                                      "starting over")
+            self.run_info = info
+            self.on_new_run(info)
+        else:
+            if known is None:
+                self.get_logger().info(f"following run {info.run_id}")
+            self.run_info = info
+        if info.ended and self._ended_run != info.run_id:
+            self._ended_run = info.run_id
+            self.on_run_end(info)
+
+    def on_new_run(self, info: RunInfo) -> None:
+        """The simulator started a new world: forget the last one's slots."""
+
+    def on_run_end(self, info: RunInfo) -> None:
+        """The run ended: report, and end unless ``stay_up``."""
+        self.publish_health("run ended", ended_run=info.run_id)
+        if not self.stay_up and self.done is not None and not self.done.done():
+            self.done.set_result(True)
 
     def publisher(self, name: str) -> CountingPublisher:
         """A counting publisher on the registry topic ``name`` with its type and QoS."""
@@ -141,6 +248,7 @@ class WpmecNode(Node):
 
     def flush(self) -> None:
         """After the loop of a node that is done: hand what it just published over."""
+        self.flush_health()
 
     def at_exit(self) -> None:
         """After the main loop, before the exit report."""
@@ -193,6 +301,7 @@ def run_node(factory: Callable[[], WpmecNode], name: str, args=None) -> None:
                 print(f"{name}: {exc}", file=sys.stderr)
                 code = 1
             report_exit(node)
+            node.publish_health("exited")
         stop.exit_code = 1 if code is None else code
         stop.teardown()
         if node is not None:

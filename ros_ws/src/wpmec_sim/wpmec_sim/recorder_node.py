@@ -20,6 +20,12 @@ and device side, for ``wpmec bag info|compare|whatif``.
 SIGINT / SIGTERM: the recorder keeps taking what has already arrived until nothing came for
 ``drain_s``, then closes the bag (last chunk, summary, ``metadata.yaml``) and exits 0.
 
+The run's end (/wpmec/run, state ended, which it records like any topic): the recorder keeps
+recording until it has the metrics of the run's last slot (when it records /wpmec/metrics) and
+nothing came for ``drain_s`` (``END_WAIT_S`` at most), closes the bag, reports the end on
+/diagnostics (the simulator waits for that before it exits) and exits 0; with ``stay_up`` it
+reports and records the next world into the same bag.
+
 SIGKILL, then a restart on the same ``bag_dir``: the new recorder continues the bag
 (:func:`wpmec_sim.bag.resume.resume_bag`): it rebuilds the killed one's unfinished file from its
 completed chunks and records into the next file of the same bag (a rosbag2 split,
@@ -46,9 +52,13 @@ from collections import Counter
 from dataclasses import dataclass
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import Float64MultiArray
 from wpmec_msgs_py import topics as T
+from wpmec_msgs_py.health import run_from_msg
 from wpmec_msgs_py.topics import QOS_DEPTH
 
 from .bag import BagError, qos_from_endpoints, type_hash
@@ -58,6 +68,9 @@ from .node_main import NodeFailure, StopRequest, WpmecNode, run_node
 from .ros_params import declare_dataclass, read_dataclass
 
 __all__ = ['RecorderParams', 'RecorderNode', 'resolve_topics', 'reader_qos', 'main']
+
+#: After the run's end, the longest the recorder waits for the last slot's metrics.
+END_WAIT_S = 10.0
 
 
 @dataclass(frozen=True)
@@ -135,6 +148,9 @@ class RecorderNode(WpmecNode):
         super().__init__(T.RECORDER)
         declare_dataclass(self, RecorderParams)
         self.params: RecorderParams = read_dataclass(self, RecorderParams)
+        self.follow_run(subscribe=False)     # /wpmec/run comes raw, like every topic
+        self.last_metrics_slot = -1
+        self._ending = None                  # the RunInfo of a run that ended, until handled
         self.topics = resolve_topics(self.params.topics, self.params.num_uavs)
         custom = {"recorder": "wpmec_sim.recorder_node"}
         for key in ("algorithm", "device_side", "scenario"):
@@ -214,6 +230,23 @@ class RecorderNode(WpmecNode):
             self._register(t)
         self.writer.write(t.name, data, received, info.get("source_timestamp") or received)
         self.received += 1
+        if t.name == T.METRICS:
+            m = deserialize_message(data, Float64MultiArray)
+            if len(m.data):
+                self.last_metrics_slot = max(self.last_metrics_slot, int(m.data[0]))
+        elif t.name == T.RUN:
+            run = run_from_msg(deserialize_message(data, DiagnosticStatus))
+            if run is not None:
+                self.take_run(run)
+
+    def on_run_end(self, info) -> None:
+        self._ending = info        # the main loop drains, closes, reports
+
+    def counters(self) -> dict:
+        c = super().counters()
+        c.update(recorded=self.received, duplicates_dropped=self.duplicates,
+                 last_metrics_slot=self.last_metrics_slot)
+        return c
 
     def _callback(self, t: T.Topic):
         # Messages the executor takes (when it spins for the parameter services) are recorded
@@ -264,6 +297,9 @@ class RecorderNode(WpmecNode):
                     self._discover()
                     executor.spin_once(timeout_sec=0)
                     next_spin = now + 0.1
+                if self._ending is not None:
+                    if self._end_run(executor):
+                        return
             stop.left_loop()
             drain, stopped = self.params.drain_s, time.monotonic()
             end = stopped + 10 * drain
@@ -274,6 +310,28 @@ class RecorderNode(WpmecNode):
             self.poll()
         except BagError as exc:
             raise NodeFailure(str(exc)) from None
+
+    def _end_run(self, executor) -> bool:
+        """The run ended: record up to its last slot and until quiet, close the bag (unless
+        stay_up), report the end. True when the recorder is done."""
+        info, self._ending = self._ending, None
+        drain, begin = self.params.drain_s, time.monotonic()
+        wants_metrics = T.METRICS in {t.name for t in self.topics}
+        while time.monotonic() - begin < END_WAIT_S:
+            if not self.poll():
+                time.sleep(self.params.poll_period)
+            have_last = not wants_metrics or self.last_metrics_slot >= info.last_slot
+            if have_last and time.monotonic() - max(begin, self.last_receive) >= drain:
+                break
+        if self.last_metrics_slot < info.last_slot and wants_metrics:
+            self.get_logger().warning(f"the run ended at slot {info.last_slot}; the last "
+                                      f"metrics recorded are of slot {self.last_metrics_slot}")
+        if not self.stay_up:
+            self.close()
+        self.publish_health("run ended", ended_run=info.run_id)
+        executor.spin_once(timeout_sec=0)
+        self.flush_health()
+        return not self.stay_up
 
     def at_exit(self) -> None:
         """Close the bag, however the loop ended."""

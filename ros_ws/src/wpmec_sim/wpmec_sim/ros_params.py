@@ -5,6 +5,15 @@ parameter named ``section.field`` (nested YAML in a params file), with the field
 description and its bounds as an Integer/FloatingPointRange where ROS can express them. After
 declaring, ``read_config`` rebuilds the dataclass and runs the project's validator, so an
 invalid value stops the node at start with the field, the value and the allowed range.
+
+Every parameter has a fixed type (the field's: ``ros2 param set sim.rate fast`` is refused with
+"Wrong parameter type") and is ``read_only`` unless the node names it among its ``dynamic``
+fields: those it applies on the running node. ``watch_parameters`` registers the node's
+set-parameters callback for them: the new value is checked by the same validator as at start
+(a refusal's reason names the field and the allowed range, and the value stays as it was), then
+handed to the node, which applies it at once. A params file may write ``60`` for a float field
+(or a list of integers for a list of floats): the override is converted before it is declared,
+as the value means the same.
 """
 from __future__ import annotations
 
@@ -13,7 +22,9 @@ import typing
 from pathlib import Path
 from typing import Any
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.parameter import Parameter
 
 from .config import ConfigError, from_dict, to_dict, validate
 
@@ -39,23 +50,37 @@ def _descriptor(f: dataclasses.Field, kind) -> ParameterDescriptor:
     return d
 
 
-def declare_dataclass(node, cls, prefix: str = "") -> None:
-    """Declare one parameter per (nested) field of ``cls``, defaulting to the field's default."""
+def _convert_override(node, name: str, kind) -> None:
+    """A params file's integer for a float field (or integers for a list of floats) becomes the
+    float it means, before the typed declaration would refuse it. (``_parameter_overrides`` is
+    rclpy's: the values of --params-file and -p, by name.)"""
+    over = node._parameter_overrides.get(name)
+    if over is None:
+        return
+    if kind is float and over.type_ == Parameter.Type.INTEGER:
+        node._parameter_overrides[name] = Parameter(name, value=float(over.value))
+    elif typing.get_origin(kind) is tuple and over.type_ == Parameter.Type.INTEGER_ARRAY:
+        node._parameter_overrides[name] = Parameter(name, value=[float(v) for v in over.value])
+
+
+def declare_dataclass(node, cls, prefix: str = "", dynamic: frozenset[str] = frozenset()) -> None:
+    """Declare one parameter per (nested) field of ``cls``, defaulting to the field's default,
+    typed as the field, read-only unless its name (``prefix`` + field) is in ``dynamic``."""
     hints = typing.get_type_hints(cls)
     default = cls()
     for f in dataclasses.fields(cls):
         kind = hints[f.name]
         name = f"{prefix}{f.name}"
         if dataclasses.is_dataclass(kind):
-            declare_dataclass(node, kind, name + ".")
+            declare_dataclass(node, kind, name + ".", dynamic)
             continue
         value = getattr(default, f.name)
         if isinstance(value, tuple):
             value = [float(v) for v in value]
-        # dynamic typing: a params file may write 60 for a float; the validator coerces and
-        # checks it. rclpy checks the inclusive range; strict bounds are the validator's.
+        # rclpy checks the type and the inclusive range; strict bounds are the validator's.
         desc = _descriptor(f, kind)
-        desc.dynamic_typing = True
+        desc.read_only = name not in dynamic
+        _convert_override(node, name, kind)
         try:
             node.declare_parameter(name, value, desc)
         except Exception as exc:  # rclpy's InvalidParameterValueException and friends
@@ -77,6 +102,29 @@ def read_dataclass(node, cls, prefix: str = ""):
     if not prefix:
         validate(obj)
     return obj
+
+
+def watch_parameters(node, cls, prefix: str, current, apply) -> None:
+    """Take sets of the runtime fields of ``cls`` (the ones declared dynamic; rclpy refuses the
+    read-only ones and wrong types before this is asked): ``current()`` is the node's dataclass
+    now; the changed one is validated (the whole object, so a cross-field rule holds too) and,
+    when valid, given to ``apply`` before the parameter takes the value; when not, the set is
+    refused with the validator's reason (field, value, allowed range)."""
+    names = {f.name for f in dataclasses.fields(cls)}
+
+    def on_set(params) -> SetParametersResult:
+        changes = {p.name[len(prefix):]: p.value for p in params
+                   if p.name.startswith(prefix) and p.name[len(prefix):] in names}
+        if not changes:
+            return SetParametersResult(successful=True)
+        try:
+            new = dataclasses.replace(current(), **changes)
+            validate(new, prefix)
+            apply(new)
+        except ConfigError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+    node.add_on_set_parameters_callback(on_set)
 
 
 def node_params_yaml(node_name: str, *sections: dict[str, Any]) -> dict[str, Any]:
@@ -118,5 +166,5 @@ def fail_start(node, exc: Exception) -> None:
     raise SystemExit(2)
 
 
-__all__ = ["declare_dataclass", "read_dataclass", "write_params_file", "fail_start",
+__all__ = ["declare_dataclass", "read_dataclass", "watch_parameters", "write_params_file", "fail_start",
            "ConfigError"]

@@ -4,12 +4,22 @@ Per slot: publish /clock and /wpmec/state, collect the decisions of the slot
 (``SlotCoordinator``), apply the final pair as soon as it is complete — or the fallback when the
 wall-time deadline passes — step the physics, publish /wpmec/metrics and the visualization.
 ``rate`` > 0 paces slots at T / rate of wall time (the deadline stays inside the slot);
-``rate`` = 0 starts the next slot as soon as the last one is applied.
+``rate`` = 0 starts the next slot as soon as the last one is applied. ``rate``,
+``decision_timeout`` and ``visualization`` can be set on the running node (``ros2 param set``);
+they apply from the next slot on. Every other parameter is read-only.
+
+The run: a new world gets a run id (random, 64 bits), kept in the checkpoint (a resumed
+simulator keeps it), announced on /wpmec/run at start and again, ended, after the last slot.
+The simulator then waits (``end_timeout`` at most) until every node that follows the run and
+is still reporting on /diagnostics has reported the end (``ended_run``; the recorder does once
+its bag has the last slot and is closed), writes the summary with every node's counters
+(``nodes``), prints it and exits 0.
 """
 from __future__ import annotations
 
 import json
 import os
+import secrets
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -18,19 +28,21 @@ from pathlib import Path
 import numpy as np
 import rclpy.task
 from rclpy.duration import Duration
+from rclpy.executors import SingleThreadedExecutor
 from rosgraph_msgs.msg import Clock
 from wpmec_msgs_py import topics as T
 from wpmec_msgs_py.contract import DeviceDecisionMsg, InputGuard, UavDecisionMsg
+from wpmec_msgs_py.health import ENDED, RunInfo, health_from_status, run_to_msg
 from wpmec_msgs_py.sizes import PATH_POSES, MessageTooLarge, check_config
-from wpmec_msgs_py.tables import slot_to_stamp
+from wpmec_msgs_py.tables import period_ns, slot_to_stamp
 from wpmec_msgs_py.viz import scene_markers_cdr, uav_path_cdr
 
 from .checkpoint import CheckpointError, CheckpointWriter, iter_slot_journal, load_checkpoint
 from .config import ConfigError, WpmecConfig, param, to_dict, validate
 from .messages import devices_from_msg, metrics_to_msg, state_to_msg, uav_from_msg
-from .metrics import summarize
-from .node_main import CountingPublisher, WpmecNode, run_node
-from .ros_params import declare_dataclass, read_dataclass
+from .metrics import format_summary, summarize
+from .node_main import POLL_S, CountingPublisher, StopRequest, WpmecNode, run_node
+from .ros_params import declare_dataclass, read_dataclass, watch_parameters
 from .slot_coordinator import SlotCoordinator
 
 
@@ -52,21 +64,26 @@ class SimulatorParams:
     checkpoint: str = param("", "save the world here after every completed slot; a simulator "
                             "started with an existing checkpoint resumes from it ('' = off)")
     visualization: bool = param(True, "publish /wpmec/markers and /wpmec/path/uav_<u>")
+    end_timeout: float = param(10.0, "after the last slot, the longest wait for the nodes that "
+                               "follow the run to report its end (the recorder: its bag "
+                               "closed)", ge=0, le=3600, unit="s")
+
+
+#: SimulatorParams that can be set on a running simulator (the others are read-only).
+DYNAMIC_PARAMS = frozenset({"sim.rate", "sim.decision_timeout", "sim.visualization"})
+#: A node that has not reported on /diagnostics for this long is gone (killed): not waited for.
+SILENT_S = 2.5
 
 
 class SimulatorNode(WpmecNode):
     def __init__(self):
         super().__init__("simulator")
         declare_dataclass(self, WpmecConfig)
-        declare_dataclass(self, SimulatorParams, "sim.")
+        declare_dataclass(self, SimulatorParams, "sim.", DYNAMIC_PARAMS)
         self.cfg: WpmecConfig = read_dataclass(self, WpmecConfig)
         self.params: SimulatorParams = read_dataclass(self, SimulatorParams, "sim.")
-        validate(self.params)
-        # every message this scenario publishes must be of a size known to arrive (sizes.py)
-        try:
-            check_config(self.cfg, visualization=self.params.visualization)
-        except MessageTooLarge as exc:
-            raise ConfigError(str(exc)) from None
+        validate(self.params, "sim.")
+        self._check_sizes(self.params)
         self.slot_length = self.cfg.world.slot_length
         self.core = SlotCoordinator(self.cfg, self.cfg.world.seed)
         self.guard = InputGuard(self.get_logger())
@@ -75,39 +92,99 @@ class SimulatorNode(WpmecNode):
         self.slot_metrics: list[dict] = []
         self.slots_done = 0
         self.done = rclpy.task.Future()
+        self.run_id = secrets.token_hex(8)     # a new world's; a resumed one keeps its own
+        self.resumed = False
         self.checkpoint = self._resume() if self.params.checkpoint else None
         self._counted: dict[str, CountingPublisher] = {}   # by registry topic name
-
-        def pub(name):
-            self._counted[name] = p = self.publisher(name)
-            return p
-        self.state_pub = pub(T.STATE)
-        self.metrics_pub = pub(T.METRICS)
-        self.clock_pub = pub(T.CLOCK)
+        self.state_pub = self._pub(T.STATE)
+        self.metrics_pub = self._pub(T.METRICS)
+        self.clock_pub = self._pub(T.CLOCK)
+        self.run_pub = self._pub(T.RUN)
+        self.marker_pub = None
+        self.path_pubs: list[CountingPublisher] = []
         if self.params.visualization:
-            self.marker_pub = pub(T.MARKERS)
-            self.path_pubs = [pub(T.uav_path_topic(u).name) for u in range(self.cfg.world.num_uavs)]
-            # the last PATH_POSES positions of each UAV (bounded: a long run must not grow)
-            self.paths = [deque(maxlen=PATH_POSES) for _ in range(self.cfg.world.num_uavs)]
+            self._start_visualization()
         for name, cb in ((T.DEVICE_DECISION, self._on_devices), (T.UAV_DECISION, self._on_uavs)):
             t = T.topic(name)
             self.create_subscription(t.msg_class, t.name, cb, t.subscriber_qos)
+        # every node's health: its latest counters, when they came (monotonic)
+        self.nodes: dict[str, tuple[dict, float]] = {}
+        t = T.topic(T.DIAGNOSTICS)
+        self.create_subscription(t.msg_class, t.name, self._on_health, t.qos)
 
-        period = self.slot_length / self.params.rate if self.params.rate > 0 else None
-        self.deadline = self.params.decision_timeout if period is None else min(
-            self.params.decision_timeout, 0.9 * period)
         self.running = False        # slots run (the start-up wait is over)
         self.slot_open = False
         self.slot_started = 0.0
         self._startup_begin = time.monotonic()
         self._settled = None
         self._startup = self.create_timer(0.05, self._wait_for_graph)
-        self._watchdog = self.create_timer(min(0.01, self.deadline / 4), self._check_deadline)
-        self._pacer = self.create_timer(period, self._on_pace) if period else None
+        self._watchdog = None
+        self._pacer = None
+        self._pace(self.params)
+        watch_parameters(self, SimulatorParams, "sim.", lambda: self.params, self._apply_params)
+        self.run_pub.publish(run_to_msg(self.run_info_now()))
         self.get_logger().info(
             f"simulator: M={self.cfg.world.num_devices} U={self.cfg.world.num_uavs} "
             f"APs={self.cfg.world.num_aps} seed={self.cfg.world.seed} rate={self.params.rate} "
-            f"deadline={self.deadline:.3f}s slots={self.params.slots or 'unlimited'}")
+            f"deadline={self.deadline:.3f}s slots={self.params.slots or 'unlimited'} "
+            f"run {self.run_id}{' (resumed)' if self.resumed else ''}")
+
+    def _pub(self, name: str) -> CountingPublisher:
+        self._counted[name] = p = self.publisher(name)
+        return p
+
+    def run_info_now(self, state: str = "running") -> RunInfo:
+        return RunInfo(run_id=self.run_id, state=state, seed=self.cfg.world.seed,
+                       slots=self.params.slots, resumed=self.resumed,
+                       last_slot=self.core.slot - 1)
+
+    # -- parameters that change on the running node ---------------------------------------------
+    def _check_sizes(self, params: SimulatorParams) -> None:
+        # every message this scenario publishes must be of a size known to arrive (sizes.py)
+        try:
+            check_config(self.cfg, visualization=params.visualization)
+        except MessageTooLarge as exc:
+            raise ConfigError(f"sim.visualization: {exc}") from None
+
+    def _pace(self, params: SimulatorParams) -> None:
+        """(Re)make the pacing timer and the deadline watchdog for ``params``' rate and
+        decision_timeout."""
+        period = self.slot_length / params.rate if params.rate > 0 else None
+        self.deadline = params.decision_timeout if period is None else min(
+            params.decision_timeout, 0.9 * period)
+        for timer in (self._watchdog, self._pacer):
+            if timer is not None:
+                self.destroy_timer(timer)
+        self._watchdog = self.create_timer(min(0.01, self.deadline / 4), self._check_deadline)
+        self._pacer = self.create_timer(period, self._on_pace) if period else None
+
+    def _apply_params(self, new: SimulatorParams) -> None:
+        """A valid set of the dynamic parameters (ros_params.watch_parameters): the pace and
+        the deadline apply from the next slot (the open one keeps its start), visualization
+        from the next slot's end."""
+        old = self.params
+        if new.visualization and not old.visualization:
+            self._check_sizes(new)          # ConfigError: refused with the reason
+        self.params = new
+        if (new.rate, new.decision_timeout) != (old.rate, old.decision_timeout):
+            self._pace(new)
+            if self._pacer is None and self.running and not self.slot_open \
+                    and not self.done.done():
+                self._begin_slot()          # rate 0 now: no pacer will start the next slot
+        if new.visualization and self.marker_pub is None:
+            self._start_visualization()
+        self.get_logger().info(f"parameters now: rate={new.rate} decision_timeout="
+                               f"{new.decision_timeout} (deadline {self.deadline:.3f}s) "
+                               f"visualization={new.visualization}")
+
+    def _start_visualization(self) -> None:
+        self.marker_pub = self._pub(T.MARKERS)
+        self.path_pubs = [self._pub(T.uav_path_topic(u).name)
+                          for u in range(self.cfg.world.num_uavs)]
+        # the last PATH_POSES positions of each UAV and their slots (bounded: a long run
+        # must not grow)
+        self.paths = [deque(maxlen=PATH_POSES) for _ in range(self.cfg.world.num_uavs)]
+        self.path_slots = [deque(maxlen=PATH_POSES) for _ in range(self.cfg.world.num_uavs)]
 
     # -- start-up ------------------------------------------------------------------------------
     def _resume(self) -> CheckpointWriter:
@@ -120,12 +197,16 @@ class SimulatorNode(WpmecNode):
         if cp is not None:
             self.core.resume(cp.state, cp.rngs, cp.deadline_misses)
             self.slots_done = len(cp.slot_metrics)
+            self.resumed = True
+            self.restarts = 1
+            if cp.run_id:
+                self.run_id = cp.run_id
             self.get_logger().warning(
                 f"resumed from checkpoint {self.params.checkpoint}: slot {cp.state.slot}, "
                 f"{cp.deadline_misses} deadline misses so far")
             if self.params.slots and self.slots_done >= self.params.slots:
                 self.done.set_result(True)
-        return CheckpointWriter(self.params.checkpoint, self.cfg)
+        return CheckpointWriter(self.params.checkpoint, self.cfg, self.run_id)
 
     def _wait_for_graph(self):
         # Wait for the subscribers of the state and for publishers of both decisions, then a
@@ -146,7 +227,7 @@ class SimulatorNode(WpmecNode):
                                       "expected state subscribers; missing decisions fall back")
         self._startup.cancel()
         self.running = True
-        if self._pacer is None:
+        if self._pacer is None and not self.done.done():
             self._begin_slot()
 
     def _recorders_ready(self) -> bool:
@@ -210,10 +291,11 @@ class SimulatorNode(WpmecNode):
         self.slot_open = False
         out = self.core.finish()
         self.slots_done += 1
+        self.latency.add(out.metrics["decision_latency_s"])
         if self.checkpoint is None:
             self.slot_metrics.append(out.metrics)
         self.metrics_pub.publish(metrics_to_msg(out.metrics).to_msg())
-        if self.params.visualization:
+        if self.params.visualization and self.marker_pub is not None:
             self._publish_visualization(out)
         if self.checkpoint is not None:
             # After the metrics went out: a crash in between re-runs this slot (same state,
@@ -241,11 +323,58 @@ class SimulatorNode(WpmecNode):
             device_energy=state.device_energy[0], device_capacity=self.cfg.device.battery_capacity,
             uav_xyz=uav_xyz, uav_beta=out.record.beta[0], ap_xyz=state.ap_xyz[0],
             laser_xyz=np.array(self.cfg.world.laser_position)))
+        slot_ns = period_ns(self.slot_length)
         for u, p in enumerate(self.path_pubs):
             self.paths[u].append(uav_xyz[u])
-            p.publish(uav_path_cdr(np.array(self.paths[u]), stamp))
+            self.path_slots[u].append(out.record.slot)
+            p.publish(uav_path_cdr(np.array(self.paths[u]), stamp, pose_times_ns=np.array(
+                self.path_slots[u], dtype=np.int64) * slot_ns))
 
-    # -- exit ------------------------------------------------------------------------------------
+    # -- health of the graph -------------------------------------------------------------------
+    def counters(self) -> dict:
+        c = super().counters()
+        c["run_id"] = self.run_id
+        c["slots"] = self.slots_done
+        c["deadline_misses"] = self.core.deadline_misses
+        c["fallbacks"] = self.core.deadline_misses   # a missed deadline applies the fallback
+        return c
+
+    def _on_health(self, msg) -> None:
+        for status in msg.status:
+            if status.hardware_id == "wpmec" and status.name != self.get_name():
+                self.nodes[status.name] = (health_from_status(status), time.monotonic())
+
+    def _waiting_for(self) -> list[str]:
+        """The nodes that follow this run, still report, and have not reported its end."""
+        now = time.monotonic()
+        return sorted(name for name, (c, seen) in self.nodes.items()
+                      if c.get("run_id") == self.run_id and c.get("ended_run") != self.run_id
+                      and c.get("message") != "exited" and now - seen < SILENT_S)
+
+    # -- the main loop and exit -------------------------------------------------------------------
+    def run(self, stop: StopRequest) -> None:
+        """The slots, until done (or a stop signal); then the run's end: announce it, wait
+        for the followers' reports of it (``end_timeout`` at most)."""
+        executor = SingleThreadedExecutor()
+        executor.add_node(self)
+        try:
+            while not stop.requested.is_set() and rclpy.ok() and not self.done.done():
+                executor.spin_once(timeout_sec=POLL_S)
+            if not self.done.done():
+                return
+            self.flush()
+            self.run_pub.publish(run_to_msg(self.run_info_now(ENDED)))
+            end = time.monotonic() + self.params.end_timeout
+            while not stop.requested.is_set() and rclpy.ok() and time.monotonic() < end \
+                    and self._waiting_for():
+                executor.spin_once(timeout_sec=0.05)
+            waiting = self._waiting_for()
+            if waiting:
+                self.get_logger().warning(f"the run ended; no end report within "
+                                          f"{self.params.end_timeout} s from {waiting}")
+        finally:
+            executor.remove_node(self)
+
     def flush(self, timeout: float = 0.3) -> None:
         """Give what was just published (the last slot's metrics and scene) to every subscriber,
         a recorder included, before the writers go: wait for their acknowledgements, for
@@ -255,6 +384,7 @@ class SimulatorNode(WpmecNode):
         end = time.monotonic() + timeout
         for p in self._counted.values():
             p.wait_for_all_acked(Duration(seconds=max(0.0, end - time.monotonic())))
+        self.flush_health()
 
     def at_exit(self):
         if self.checkpoint is not None:
@@ -262,15 +392,31 @@ class SimulatorNode(WpmecNode):
         self.write_summary()
 
     def write_summary(self):
-        if not self.params.summary_path:
-            return
+        """Print the run's summary, and write it with every slot's metrics and every node's
+        counters (the last each reported on /diagnostics; this node's own under its name) to
+        ``summary_path`` when set."""
         if self.checkpoint is None:
             per_slot = self.slot_metrics
         else:   # the journal has every slot, those before a restart included
             per_slot = [json.loads(line) for line in iter_slot_journal(self.params.checkpoint)]
-        doc = {"mode": "graph", "config": to_dict(self.cfg), "summary": summarize(per_slot),
-               "dropped_messages": self.guard.summary(), "published": dict(self.published),
-               "per_slot": per_slot}
+        summary = summarize(per_slot)
+        nodes = {name: c for name, (c, _) in sorted(self.nodes.items())}
+        nodes[self.get_name()] = {"message": "exited", **self.counters()}
+        w = self.cfg.world
+        title = (f"[simulator] run {self.run_id}: M={w.num_devices} U={w.num_uavs} "
+                 f"APs={w.num_aps} seed {w.seed}")
+        print(format_summary(summary, title) if per_slot else f"{title}: no slot run",
+              flush=True)
+        for name, c in nodes.items():
+            dropped = sum(n for reasons in c.get("dropped", {}).values()
+                          for n in reasons.values())
+            print(f"[simulator] node {name}: published {sum(c.get('published', {}).values())}"
+                  f", dropped {dropped} {c.get('dropped', {})}", flush=True)
+        if not self.params.summary_path:
+            return
+        doc = {"mode": "graph", "run_id": self.run_id, "config": to_dict(self.cfg),
+               "summary": summary, "dropped_messages": self.guard.summary(),
+               "published": dict(self.published), "nodes": nodes, "per_slot": per_slot}
         path = Path(self.params.summary_path)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp")
