@@ -39,8 +39,8 @@ ALGORITHM = "scr"
 BITS_SCALE = 3e8   # bit per reward unit
 
 
-def slot_rewards(env, rewards, cfg):
-    """(N, U): B / B_ref (shared) - lambda_u on a violation of UAV u's (10c)."""
+def slot_rewards(env, rewards, cfg, hp: DistralConfig):
+    """(N, U): B / B_ref (shared) - lambda_u on a violation of UAV u's (10c) (no options)."""
     rec = env.last_record
     return rec.bits[:, None] / BITS_SCALE - cfg.reward.violation_penalty * rec.uav_violation
 

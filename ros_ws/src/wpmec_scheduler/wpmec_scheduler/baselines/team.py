@@ -107,7 +107,11 @@ def training_device_side(hp: DistralConfig) -> str:
 
 # The names the shared training loop takes from a trainable algorithm's module (the list is in
 # distral/learned.py); the team_* names are the same functions.
-slot_rewards = team_rewards
+def slot_rewards(env, rewards, cfg, hp: DistralConfig):
+    """The training loop's per-slot reward (TEAM has no reward options)."""
+    return team_rewards(env, rewards, cfg)
+
+
 validation_reward = team_validation_reward
 
 

@@ -71,8 +71,10 @@ class DistralLearner:
     def __init__(self, agent: DistralAgent, hp: DistralConfig):
         self.agent, self.hp = agent, hp
         self.target = copy.deepcopy(agent).requires_grad_(False)
-        self.q_opt = torch.optim.Adam(agent.q.parameters(), lr=hp.lr)
-        self.pi0_opt = torch.optim.Adam(agent.pi0.parameters(), lr=hp.lr)
+        # foreach: one multi-tensor kernel per Adam step instead of one per parameter; the same
+        # weights bit for bit as the per-tensor loop (checked, research/bench_adam.py), faster.
+        self.q_opt = torch.optim.Adam(agent.q.parameters(), lr=hp.lr, foreach=True)
+        self.pi0_opt = torch.optim.Adam(agent.pi0.parameters(), lr=hp.lr, foreach=True)
         self.steps = 0
 
     def q_loss(self, obs, act, rew, next_obs) -> torch.Tensor:

@@ -38,6 +38,14 @@ class DistralConfig:
                        le=16)
     ring_base: float = param(50.0, "outer radius of the first ring; each next ring doubles it",
                              gt=0, unit="m")
+    others_beta: str = param("last_slot", "the others' beta in the observation: last_slot (the "
+                             "state's, the paper's reading), round (the beta each other UAV chose "
+                             "in the previous alternation round of this slot; round 1: last "
+                             "slot's) or sequential (UAVs decide one after another in index "
+                             "order inside each round; UAV u sees this round's choice of UAVs "
+                             "< u, present flag 1, and last slot's beta of the rest, present "
+                             "flag 0.5); not in the paper",
+                             choices=("last_slot", "round", "sequential"))
     # -- learning ---------------------------------------------------------------------------
     lr: float = param(1e-3, "Adam learning rate (Q networks and pi0)", gt=0, le=1)
     batch_size: int = param(128, "transitions per gradient step", ge=1, le=65536)
@@ -51,6 +59,12 @@ class DistralConfig:
                               gt=0, le=1)
     target_every: int = param(1, "gradient steps between target updates", ge=1)
     grad_clip: float = param(10.0, "max global gradient norm per network group", gt=0)
+    update_every: int = param(1, "batched slots between gradient rounds (not in the paper; 1: "
+                              "every slot, Algorithm 1)", ge=1, le=64)
+    # -- credit assignment (not in the paper; credit.py) ------------------------------------
+    reward: str = param("shared", "per-UAV reward: shared (19)-(20), the paper's, or difference "
+                        "(eta minus eta of the same slot without UAV u's service, credit.py)",
+                        choices=("shared", "difference"))
     # -- training ---------------------------------------------------------------------------
     episodes: int = param(640, "training episodes in all (num_envs run in lockstep)", ge=1,
                           le=10_000_000)
@@ -62,12 +76,19 @@ class DistralConfig:
                                     "show a nearly empty battery)", ge=0, le=1)
     device_side: str = param("mural", "device scheduler during training (fallback: threshold "
                              "alpha, tau = 0.5)", choices=("mural", "fallback"))
+    train_max_rounds: int = param(0, "alternation rounds per training slot (0: the scenario's "
+                                  "I_max, as Algorithm 1; fewer is faster, not in the paper)",
+                                  ge=0, le=100)
     threads: int = param(1, "torch CPU threads (fixed so that runs are bit-for-bit repeatable)",
                          ge=1, le=256)
     validate_every: int = param(5, "iterations between greedy-policy checks on the validation "
                                 "seeds (0: never)", ge=0)
     validate_seeds: int = param(4, "validation scenario seeds 900000, 900001, ... (neither "
                                 "training nor held-out)", ge=1, le=100)
+    validate_batched: bool = param(False, "run the validation seeds as one batch of environments "
+                                   "(about validate_seeds times faster; the alternation then "
+                                   "stops on the whole batch's convergence, so a seed's run can "
+                                   "differ slightly from its run alone)")
     select_best: bool = param(True, "keep the checkpoint with the best validation reward "
                               "(else the final weights)")
     # -- evaluation (evaluate.py) -----------------------------------------------------------

@@ -12,6 +12,7 @@ from wpmec_sim.config import WpmecConfig
 
 from .agent import DistralAgent, DistralLearner
 from .config import DistralConfig
+from .credit import difference_rewards
 
 
 def make_agent(num_uavs: int, hp: DistralConfig) -> DistralAgent:
@@ -23,9 +24,13 @@ def make_learner(agent: DistralAgent, hp: DistralConfig) -> DistralLearner:
     return DistralLearner(agent, hp)
 
 
-def slot_rewards(env, env_rewards: dict, cfg: WpmecConfig) -> np.ndarray:
-    """(N, U): R'_u of (19)-(20) per slot, as the environment computes it (eta / scale minus
-    lambda_u when UAV u's (10c) fails)."""
+def slot_rewards(env, env_rewards: dict, cfg: WpmecConfig, hp: DistralConfig) -> np.ndarray:
+    """(N, U) per slot: R'_u of (19)-(20) as the environment computes it (eta / scale minus
+    lambda_u when UAV u's (10c) fails), or with ``hp.reward = "difference"`` each UAV's
+    difference reward (credit.py: eta minus eta of the same slot without u's service)."""
+    if hp.reward == "difference":
+        return difference_rewards(env.last_state, env.last_decision, env.last_record,
+                                  env.device_scheduler, cfg)
     return np.stack([env_rewards[a] for a in env.possible_agents], axis=1)
 
 

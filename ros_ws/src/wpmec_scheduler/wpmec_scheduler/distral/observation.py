@@ -56,8 +56,13 @@ def ring_edges(hp: DistralConfig) -> np.ndarray:
 
 
 def encode(state: ObservedState, devices: DeviceDecision, cfg: WpmecConfig,
-           hp: DistralConfig) -> np.ndarray:
-    """(N, U, observation_size) float32 observations of every UAV of every environment."""
+           hp: DistralConfig, others_beta: np.ndarray | None = None,
+           undecided: np.ndarray | None = None) -> np.ndarray:
+    """(N, U, observation_size) float32 observations of every UAV of every environment.
+
+    ``others_beta`` (N, U): the beta shown for each UAV in the others' block (default: the
+    state's last beta; ``DistralConfig.others_beta``); ``undecided`` (U,) bool: those UAVs' present
+    flag is 0.5 instead of 1 (sequential decisions: not yet decided this round)."""
     n, u = state.uav_energy.shape
     m = state.device_energy.shape[1]
     if u > hp.max_uavs:
@@ -92,9 +97,15 @@ def encode(state: ObservedState, devices: DeviceDecision, cfg: WpmecConfig,
     order = np.argsort(dist, axis=-1, kind="stable")[..., : u - 1]          # (N, U, U-1)
     take = lambda a: np.take_along_axis(a, order, axis=-1)                  # noqa: E731
     e_j = np.broadcast_to(uav_e[:, None, :] / e_max, (n, u, u))
-    b_j = np.broadcast_to(beta[:, None, :], (n, u, u))
+    shown = beta if others_beta is None else np.asarray(others_beta, dtype=np.float64)
+    b_j = np.broadcast_to(shown[:, None, :], (n, u, u))
+    if undecided is None:
+        present = np.ones((n, u, u - 1))
+    else:
+        flag = np.where(np.asarray(undecided, dtype=bool), 0.5, 1.0)
+        present = take(np.broadcast_to(flag[None, None, :], (n, u, u)))
     others = np.stack([take(rel[..., 0]) / side, take(rel[..., 1]) / side, take(e_j), take(b_j),
-                       np.ones((n, u, u - 1))], axis=-1)                    # (N, U, U-1, 5)
+                       present], axis=-1)                                   # (N, U, U-1, 5)
     pad = np.zeros((n, u, hp.max_uavs - u, OTHER_FEATURES))
     others = np.concatenate([others, pad], axis=2).reshape(n, u, -1)
 

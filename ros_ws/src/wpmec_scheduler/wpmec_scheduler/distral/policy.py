@@ -21,7 +21,7 @@ import torch
 from wpmec_sim.config import WpmecConfig
 from wpmec_sim.physics import DeviceDecision, ObservedState, UavDecision
 
-from ..actions import decode_actions
+from ..actions import NUM_ACTIONS, NUM_MOVES, decode_actions
 from .agent import DistralAgent
 from .config import DistralConfig
 from .observation import encode
@@ -41,6 +41,7 @@ class MuralPolicy:
         self.noise: np.ndarray | None = None
         self.last_obs: np.ndarray | None = None       # (N, U, D) of the latest round
         self.last_actions: np.ndarray | None = None   # (N, U) action indices of the latest round
+        self.last_logp: np.ndarray | None = None      # (N, U, 34) log pi_u of the latest round
 
     def reset(self, num_envs: int, seed: int | None = None) -> None:
         self.rng = np.random.default_rng(0 if seed is None else seed)
@@ -51,14 +52,42 @@ class MuralPolicy:
         if state.uav_energy.shape[1] != self.agent.num_uavs:
             raise ValueError(f"this MURAL model was trained for U = {self.agent.num_uavs} UAVs, "
                              f"the scenario has U = {state.uav_energy.shape[1]}")
-        obs = encode(state, devices, cfg, self.hp)
-        with torch.no_grad():
-            logp = self.agent.log_policies(torch.from_numpy(obs)).numpy()
-        if self.mode == "sample":
-            if round_index == 1 or self.noise is None or self.noise.shape != logp.shape:
-                self.noise = self.rng.gumbel(size=logp.shape)
-            actions = np.argmax(logp + self.noise, axis=-1)
+        n, u = state.uav_beta.shape
+        if self.mode == "sample" and (round_index == 1 or self.noise is None
+                                      or self.noise.shape != (n, u, NUM_ACTIONS)):
+            self.noise = self.rng.gumbel(size=(n, u, NUM_ACTIONS))
+        noise = self.noise if self.mode == "sample" else 0.0
+        how = self.hp.others_beta
+        if how == "sequential":
+            obs, logp, actions = self._sequential(state, devices, cfg, noise)
         else:
-            actions = np.argmax(logp, axis=-1)
-        self.last_obs, self.last_actions = obs, actions
+            shown = None
+            if how == "round" and round_index > 1 and self.last_actions is not None \
+                    and self.last_actions.shape == (n, u):
+                shown = self.last_actions // NUM_MOVES   # the previous round's beta
+            obs = encode(state, devices, cfg, self.hp, others_beta=shown)
+            logp = self._log_policies(obs)
+            actions = np.argmax(logp + noise, axis=-1)
+        self.last_obs, self.last_actions, self.last_logp = obs, actions, logp
         return decode_actions(actions, state)
+
+    def _log_policies(self, obs: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return self.agent.log_policies(torch.from_numpy(obs)).numpy()
+
+    def _sequential(self, state, devices, cfg, noise):
+        """UAVs 0, 1, ... decide in turn; UAV k's observation shows the betas just chosen by
+        UAVs < k (present flag 1) and last slot's of the others (flag 0.5)."""
+        n, u = state.uav_beta.shape
+        shown = state.uav_beta.astype(np.float64)
+        obs_rows, logp_rows, actions = [], [], np.empty((n, u), dtype=np.int64)
+        for k in range(u):
+            obs = encode(state, devices, cfg, self.hp, others_beta=shown,
+                         undecided=np.arange(u) >= k)
+            logp = self._log_policies(obs)
+            a = np.argmax(logp[:, k] + (noise[:, k] if np.ndim(noise) else 0.0), axis=-1)
+            actions[:, k] = a
+            shown[:, k] = a // NUM_MOVES
+            obs_rows.append(obs[:, k])
+            logp_rows.append(logp[:, k])
+        return np.stack(obs_rows, axis=1), np.stack(logp_rows, axis=1), actions

@@ -95,8 +95,13 @@ def validate_greedy(cfg, agent, hp, scheduler, validation_reward) -> dict:
     violations per episode."""
     policy = MuralPolicy(agent, hp, mode="greedy")
     reward, eff, viol = [], [], []
-    for s in range(VALIDATION_SEED_BASE, VALIDATION_SEED_BASE + hp.validate_seeds):
-        slots = run_headless(cfg, policy, scheduler, hp.slots, seed=s)[0]
+    seeds = range(VALIDATION_SEED_BASE, VALIDATION_SEED_BASE + hp.validate_seeds)
+    if hp.validate_batched:   # one batch: faster; its alternation stops on the whole batch
+        runs = run_headless(cfg, policy, scheduler, hp.slots, num_envs=hp.validate_seeds,
+                            seed=VALIDATION_SEED_BASE)
+    else:
+        runs = (run_headless(cfg, policy, scheduler, hp.slots, seed=s)[0] for s in seeds)
+    for slots in runs:
         e = np.array([x["efficiency"] for x in slots])
         reward.append(np.mean([validation_reward(x, cfg) for x in slots]))
         eff.append(e.mean() / 1e6)
@@ -171,6 +176,10 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
     t_learn, steps_at_learn, validation_s = None, 0, 0.0
     env_slots = 0
     iterations = hp.episodes // n_envs
+    # Algorithm 1 alternates as execution does (the scenario's I_max) unless train_max_rounds
+    decide_cfg = (cfg.replace(scheduling__max_rounds=hp.train_max_rounds)
+                  if hp.train_max_rounds else cfg)
+    batched_slots = 0
     try:
         for it in range(iterations):
             first = it * n_envs
@@ -182,12 +191,12 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
             rounds, losses, seen = 0, [], []
             for _ in range(hp.slots):
                 # collect: one slot of Algorithm 2 with the sampling task policies
-                d = decide_slot(env.state, policy, scheduler, cfg)
+                d = decide_slot(env.state, policy, scheduler, decide_cfg)
                 obs, act = policy.last_obs, policy.last_actions
                 seen.append(obs)
                 ep_servers += d.uav.beta.sum(axis=1)
                 _, env_rewards, *_ = env.step(d.uav, d.devices)
-                rew = np.asarray(learned.slot_rewards(env, env_rewards, cfg), dtype=np.float64)
+                rew = np.asarray(learned.slot_rewards(env, env_rewards, cfg, hp), dtype=np.float64)
                 # store: the joint transition of every environment
                 buffer.add(obs, act, rew.astype(np.float32),
                            first_round_observation(env, scheduler, hp))
@@ -197,8 +206,9 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
                 ep_viol += rec.uav_violations
                 rounds += d.rounds
                 env_slots += n_envs
-                # update: every Q_u, then pi0, then the targets
-                if buffer.size >= hp.learning_starts:
+                batched_slots += 1
+                # update: every Q_u, then pi0, then the targets (every update_every slots)
+                if buffer.size >= hp.learning_starts and batched_slots % hp.update_every == 0:
                     if t_learn is None:
                         t_learn, steps_at_learn = time.perf_counter(), learner.steps
                     for _ in range(hp.updates_per_slot):

@@ -1,0 +1,105 @@
+"""The switches beyond the paper (DistralConfig.reward, others_beta, update_every,
+train_max_rounds, validate_batched): what each computes, and that a tiny run trains with them."""
+import dataclasses
+
+import numpy as np
+import torch
+
+from wpmec_scheduler.actions import NUM_MOVES, decode_actions
+from wpmec_scheduler.device_side import make_device_scheduler
+from wpmec_scheduler.distral.config import DistralConfig
+from wpmec_scheduler.distral.credit import counterfactual_efficiency, difference_rewards
+from wpmec_scheduler.distral.learned import make_agent
+from wpmec_scheduler.distral.observation import OTHER_FEATURES, OWN_FEATURES, GLOBAL_FEATURES, encode
+from wpmec_scheduler.distral.policy import MuralPolicy
+from wpmec_scheduler.learning.train import train
+from wpmec_sim.config import WpmecConfig, make_config
+from wpmec_sim.env import WpmecEnv
+from wpmec_sim.physics import UavDecision, apply_slot, plan_slot
+
+
+def _slot(cfg, actions, seed=3, n=2):
+    sched = make_device_scheduler("mural")
+    env = WpmecEnv(cfg, n, device_scheduler=sched)
+    env.reset(seed=seed)
+    state = env.state
+    decision = decode_actions(np.asarray(actions), state)
+    env.step(decision)
+    return state, decision, env.last_record, sched
+
+
+def test_difference_reward_is_the_slot_minus_the_slot_with_u_charging_and_loitering():
+    cfg = WpmecConfig()
+    serve_move, charge_stay = NUM_MOVES + 1, 0
+    state, decision, record, sched = _slot(cfg, [[serve_move, charge_stay, charge_stay,
+                                                  serve_move]] * 2)
+    d = difference_rewards(state, decision, record, sched, cfg)
+    # UAV 1 charged and loitered: its counterfactual is the real slot
+    assert np.allclose(d[:, 1], -cfg.reward.violation_penalty * record.uav_violation[:, 1])
+    # UAV 0 served: recompute its counterfactual by hand with the slot model
+    beta = record.beta.copy()
+    beta[:, 0] = 0
+    wp = decision.waypoint.copy()
+    wp[:, 0] = state.uav_xy[:, 0]
+    plan = plan_slot(state, UavDecision(beta=beta, waypoint=wp), cfg)
+    _, rec = apply_slot(state, plan, sched(state, plan, cfg), cfg,
+                        [np.random.default_rng(9)] * 2)
+    expect = (record.efficiency - rec.efficiency) / cfg.reward.efficiency_scale
+    assert np.allclose(d[:, 0] + cfg.reward.violation_penalty * record.uav_violation[:, 0],
+                       expect)
+    # the real state was not touched (the counterfactuals run on it)
+    assert np.array_equal(counterfactual_efficiency(state, decision, record, sched, cfg),
+                          counterfactual_efficiency(state, decision, record, sched, cfg))
+
+
+def test_others_beta_shown_and_undecided_flag():
+    cfg = WpmecConfig()
+    hp = DistralConfig()
+    state, _, _, sched = _slot(cfg, [[0, 0, 0, 0]] * 2)
+    from wpmec_sim.env import loiter_decision
+    devices = sched(state, plan_slot(state, loiter_decision(state), cfg), cfg)
+    shown = np.array([[1, 0, 1, 0]] * 2)
+    obs = encode(state, devices, cfg, hp, others_beta=shown, undecided=np.array([0, 0, 1, 1], bool))
+    base = OWN_FEATURES + GLOBAL_FEATURES
+    others = obs[:, :, base: base + OTHER_FEATURES * (hp.max_uavs - 1)].reshape(2, 4, -1,
+                                                                               OTHER_FEATURES)
+    # each UAV sees 3 others: their shown betas and flags are those of the UAVs other than itself
+    for u in range(4):
+        rest = [j for j in range(4) if j != u]
+        assert sorted(others[0, u, :3, 3].tolist()) == sorted(shown[0, rest].tolist())
+        assert sorted(others[0, u, :3, 4].tolist()) == sorted([0.5 if j >= 2 else 1.0
+                                                               for j in rest])
+    assert np.array_equal(encode(state, devices, cfg, hp), encode(state, devices, cfg, hp,
+                                                                  others_beta=state.uav_beta))
+
+
+def test_sequential_policy_shows_earlier_uavs_choices():
+    cfg = WpmecConfig()
+    hp = DistralConfig(others_beta="sequential")
+    torch.manual_seed(0)
+    policy = MuralPolicy(make_agent(4, hp), hp, mode="greedy")
+    state, _, _, sched = _slot(cfg, [[0, 0, 0, 0]] * 2)
+    from wpmec_sim.env import loiter_decision
+    devices = sched(state, plan_slot(state, loiter_decision(state), cfg), cfg)
+    decision = policy.act(state, devices, cfg, 1)
+    beta = decision.beta.astype(float)
+    # UAV 3's observation: UAVs 0-2 decided (flag 1) with their chosen betas
+    obs3 = encode(state, devices, cfg, hp, others_beta=np.concatenate(
+        [beta[:, :3], state.uav_beta[:, 3:]], axis=1), undecided=np.arange(4) >= 3)
+    assert np.array_equal(policy.last_obs[:, 3], obs3[:, 3])
+
+
+def test_tiny_run_with_every_switch():
+    cfg = make_config({"world": {"num_devices": 6, "num_uavs": 2, "num_aps": 2}})
+    hp = DistralConfig(hidden=16, layers=1, episodes=4, num_envs=2, slots=10, learning_starts=8,
+                       batch_size=8, buffer_size=200, eval_seeds=1, eval_slots=5,
+                       reward="difference", others_beta="sequential", update_every=2,
+                       train_max_rounds=1, validate_every=1, validate_seeds=2,
+                       validate_batched=True)
+    import tempfile
+    with tempfile.TemporaryDirectory() as d:
+        card = train(cfg, hp, d, progress=False, evaluate_after=False, log=lambda m: None)
+    # 20 batched slots of 2 transitions; the buffer holds 8 from slot 4 on; every 2nd slot:
+    # slots 4, 6, ..., 20 (17 steps with update_every = 1)
+    assert card["training"]["grad_steps"] == 9
+    assert dataclasses.asdict(hp)["reward"] == "difference"
