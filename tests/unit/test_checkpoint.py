@@ -138,3 +138,17 @@ def test_journal_streams_the_run_and_its_summary(tmp_path):
     assert streamed == summarize(slots) and streamed["slots"] == 9
     assert streamed["missed_total"] == 9    # no decisions came: every slot fell back
     assert list(iter_slot_journal(tmp_path / "none.npz")) == []
+
+
+def test_the_run_id_is_kept_in_the_checkpoint(tmp_path):
+    """A resumed simulator keeps its world's identity (/wpmec/run), so that the decision nodes
+    do not start over; a checkpoint written before run ids resumes with none (a new id)."""
+    path = tmp_path / "ck.npz"
+    w = CheckpointWriter(path, CFG, run_id="5fae661247bff71c")
+    run_slots(SlotCoordinator(CFG, 5), 3, w)
+    w.close()
+    assert load_checkpoint(path, CFG).run_id == "5fae661247bff71c"
+    w = CheckpointWriter(tmp_path / "old.npz", CFG)
+    run_slots(SlotCoordinator(CFG, 5), 1, w)
+    w.close()
+    assert load_checkpoint(tmp_path / "old.npz", CFG).run_id == ""

@@ -212,8 +212,9 @@ TOPICS: dict[str, Topic] = {t.name: t for t in (
           'UAV side of alternation round i: beta and waypoint per UAV; '
           'final = 1 on the round the simulator applies. A waypoint is a request: the simulator '
           'flies each UAV toward it, clamped to the area [0, area_side]^2 and to the reach of '
-          'one slot (uav.max_speed * T from where the UAV is; physics.clamp_waypoints); the position reached is the next '
-          'state\'s UAV row (and the last pose of /wpmec/path/uav_<u>).',
+          'one slot (uav.max_speed * T from where the UAV is; physics.clamp_waypoints); the '
+          'position reached is the next state\'s UAV row (and the last pose of '
+          '/wpmec/path/uav_<u>).',
           fields=UAV_DECISION_FIELDS, layout=_TABLE_LAYOUT),
     Topic(METRICS, 'std_msgs/msg/Float64MultiArray', _reliable(QOS_DEPTH), SIMULATOR,
           (RECORDER,),
