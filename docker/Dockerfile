@@ -65,6 +65,7 @@ COPY --from=build /opt/venv /opt/venv
 COPY --from=build /ws/install /ws/install
 COPY docker/entrypoint.sh /entrypoint.sh
 COPY docker/ros2 /usr/local/bin/ros2
+COPY docker/fastdds-containers.xml /ws/fastdds-containers.xml
 RUN chmod 755 /entrypoint.sh /usr/local/bin/ros2
 WORKDIR /ws
 ENTRYPOINT ["/entrypoint.sh"]

@@ -52,6 +52,9 @@ x-node: &node
     ROS_AUTOMATIC_DISCOVERY_RANGE: SUBNET
     RMW_IMPLEMENTATION: rmw_fastrtps_cpp
     FASTDDS_BUILTIN_TRANSPORTS: UDPv4
+    # UDP only, and lost samples repaired within 0.1 s (docker/fastdds-containers.xml says why)
+    FASTRTPS_DEFAULT_PROFILES_FILE: /ws/fastdds-containers.xml
+    FASTDDS_DEFAULT_PROFILES_FILE: /ws/fastdds-containers.xml
     PYTHONUNBUFFERED: "1"
 
 services:

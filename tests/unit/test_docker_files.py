@@ -287,3 +287,32 @@ def test_pip_requirements_are_the_projects_pins():
     package_files = package_files_module()
     pip_only = set().union(*(package_files.declared(p)[1] for p in package_files.PACKAGES))
     assert pip_only <= set(docker) | {"torch"}
+
+
+def test_container_dds_profile_is_the_projects_plus_udp_only(compose):
+    """docker/fastdds-containers.xml: the project's participant lease times (one fact, checked
+    equal here), UDPv4 as the only transport, a short heartbeat for reliable writers; compose
+    points every service at it where both Dockerfiles install it."""
+    import xml.etree.ElementTree as ET
+    ns = {"d": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+
+    def lease(path):
+        root = ET.parse(path).getroot()
+        dc = root.find(".//d:participant/d:rtps/d:builtin/d:discovery_config", ns)
+        return {k: (dc.find(f"d:{k}/d:sec", ns).text, dc.find(f"d:{k}/d:nanosec", ns).text)
+                for k in ("leaseDuration", "leaseAnnouncement")}
+    mine = DOCKER / "fastdds-containers.xml"
+    project = ROOT / "ros_ws/src/wpmec_msgs_py/wpmec_msgs_py/fastdds.xml"
+    assert lease(mine) == lease(project)
+    root = ET.parse(mine).getroot()
+    assert root.find(".//d:participant/d:rtps/d:useBuiltinTransports", ns).text == "false"
+    assert [t.text for t in root.findall(".//d:transport_descriptor/d:type", ns)] == ["UDPv4"]
+    hb = root.find(".//d:data_writer/d:times/d:heartbeatPeriod", ns)
+    assert (int(hb.find("d:sec", ns).text), int(hb.find("d:nanosec", ns).text)) == (0, 100_000_000)
+    for svc in compose["services"].values():
+        env = svc["environment"]
+        assert env["FASTRTPS_DEFAULT_PROFILES_FILE"] == env["FASTDDS_DEFAULT_PROFILES_FILE"] \
+            == "/ws/fastdds-containers.xml"
+    for name in ("Dockerfile", "Dockerfile.ros"):
+        assert ("COPY", "docker/fastdds-containers.xml /ws/fastdds-containers.xml") in \
+            dockerfile_instructions(name)
