@@ -160,7 +160,8 @@ class WpmecNode(Node):
         self.restarts = 0                # worlds started over (decision nodes), resumes
         self.run_info: RunInfo | None = None
         self.stay_up = False
-        self._ended_run: str | None = None
+        self._ended_run: str | None = None     # the run whose end announcement was taken
+        self.reported_end: str | None = None   # the run whose end the node has reported
         t = T.topic(T.DIAGNOSTICS)
         self._health_pub = self.create_publisher(t.msg_class, t.name, t.qos)
         self._health_timer = self.create_timer(HEALTH_PERIOD_S, self.publish_health)
@@ -175,6 +176,8 @@ class WpmecNode(Node):
             c["latency_s"] = self.latency.as_dict()
         if self.run_info is not None:
             c["run_id"] = self.run_info.run_id
+        if self.reported_end is not None:    # in every later status too (the exit's)
+            c["ended_run"] = self.reported_end
         return c
 
     def publish_health(self, message: str = "running", **extra: Any) -> None:
@@ -232,7 +235,8 @@ class WpmecNode(Node):
 
     def on_run_end(self, info: RunInfo) -> None:
         """The run ended: report, and end unless ``stay_up``."""
-        self.publish_health("run ended", ended_run=info.run_id)
+        self.reported_end = info.run_id
+        self.publish_health("run ended")
         if not self.stay_up and self.done is not None and not self.done.done():
             self.done.set_result(True)
 

@@ -328,7 +328,8 @@ class RecorderNode(WpmecNode):
                                       f"metrics recorded are of slot {self.last_metrics_slot}")
         if not self.stay_up:
             self.close()
-        self.publish_health("run ended", ended_run=info.run_id)
+        self.reported_end = info.run_id      # only now: the simulator waits for this
+        self.publish_health("run ended")
         executor.spin_once(timeout_sec=0)
         self.flush_health()
         return not self.stay_up
