@@ -10,6 +10,12 @@ alpha chosen too). Inputs are realistic slots (model.md defaults: E in [0, 0.5] 
 0..0.5 W, rate 0..2e7 bit/s for the 80 % with a target UAV, P = 0.1 W, 4 UAVs at about 6.5 W).
 The machine may be shared with other CPU-heavy jobs: the best-of is the cleaner number, the
 median shows the noise.
+
+Then the slot core's targets, each against the code before issue 17's changes (the baseline
+commit of ``baseline.py``, loaded from git into this process) on the same inputs, interleaved:
+``make_device_scheduler("mural")`` on a ``physics.plan_slot`` of a running environment (N = 1),
+microseconds per slot, best of many single calls for M = 20 and 100, with the target (under
+100 us at M = 100) and the ratio old / new. ``--no-baseline`` skips it (no git checkout).
 """
 from __future__ import annotations
 
@@ -22,6 +28,7 @@ import time
 from pathlib import Path
 
 # Run from a checkout without installing: put the ament_python packages on the path.
+sys.path.insert(0, str(Path(__file__).resolve().parent))      # baseline.py
 for _pkg in ("wpmec_sim", "wpmec_scheduler"):
     _src = Path(__file__).resolve().parents[2] / "ros_ws" / "src" / _pkg
     if _src.is_dir() and str(_src) not in sys.path:
@@ -74,6 +81,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=51)
     ap.add_argument("--seconds", type=float, default=0.02, help="minimum time per run")
     ap.add_argument("--sizes", type=int, nargs="*", default=SIZES)
+    ap.add_argument("--no-baseline", dest="baseline", action="store_false",
+                    help="skip the comparison with the baseline commit")
     args = ap.parse_args(argv)
 
     print(f"python {platform.python_version()}, numpy {np.__version__}, "
@@ -92,7 +101,65 @@ def main(argv=None) -> int:
                   f"{min(single) * 1e6:,.1f} | {med * 1e3:,.2f} | {BATCH * m / med:,.0f} | "
                   f"{BATCH * m / min(batch):,.0f} |", flush=True)
     print("\nOne call = device_types + schedule_devices for one slot (N environments).")
+    if args.baseline:
+        print()
+        compare_with_baseline(args.repeats)
     return 0
+
+
+TARGET_US = 100.0     # issue 17: one slot's alpha* + tau* at M = 100, N = 1
+
+
+def best_us(call, rounds: int = 400, inner: int = 5) -> float:
+    """Best time of one call in microseconds: the minimum over ``rounds`` short runs (the one
+    least disturbed by other jobs)."""
+    best = float("inf")
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for _ in range(inner):
+            call()
+        best = min(best, time.perf_counter() - t0)
+    return best / inner * 1e6
+
+
+def compare_with_baseline(repeats: int) -> None:
+    """MURAL's device side as the environment calls it, today's code against the baseline's."""
+    import baseline
+    from wpmec_scheduler import device_side
+    from wpmec_sim.env import WpmecEnv, loiter_decision
+    old = baseline.load("wpmec_scheduler.device_scheduling")
+    print(f"MURAL device side on a plan_slot (N = 1), best of single calls in us; baseline = "
+          f"commit {baseline.BASELINE_COMMIT}; load average {os.getloadavg()[0]:.2f}\n")
+    print("| M | baseline us | now us | baseline / now | target |")
+    print("|---:|---:|---:|---:|---|")
+    for m in (20, 100):
+        cfg = make_config({"world": {"num_devices": m, "num_uavs": 4}})
+        env = WpmecEnv(cfg, 1)
+        env.reset(seed=0)
+        decision = loiter_decision(env.state)
+        decision.beta[:] = 1                       # every UAV serves: links for all devices
+        plan = env.plan(decision)
+        state = env.state
+        now = device_side.make_device_scheduler("mural")
+
+        def before():
+            return old.schedule_devices(state.device_energy, plan.harvest_power, plan.rate,
+                                        plan.tx_power, plan.uav_power, cfg.device,
+                                        cfg.world.slot_length,
+                                        tau_rule=cfg.scheduling.tau_rule)
+
+        a, b = before(), now(state, plan, cfg)
+        same = all(np.array_equal(getattr(a, f), getattr(b, f)) for f in
+                   ("alpha", "tau", "starved", "n_starved", "infeasible", "lower", "upper",
+                    "objective", "shortfall", "theorem3_differs"))
+        pairs = [(best_us(before), best_us(lambda: now(state, plan, cfg)))
+                 for _ in range(max(3, repeats // 10))]     # interleaved
+        t_old, t_new = min(p[0] for p in pairs), min(p[1] for p in pairs)
+        target = (f"under {TARGET_US:.0f} us: {'met' if t_new < TARGET_US else 'not met'}"
+                  if m == 100 else "")
+        print(f"| {m} | {t_old:.1f} | {t_new:.1f} | {t_old / t_new:.2f} | {target}"
+              f"{'' if same else ' RESULTS DIFFER'} |", flush=True)
+    print(f"\nload average {os.getloadavg()[0]:.2f} at the end.")
 
 
 if __name__ == "__main__":

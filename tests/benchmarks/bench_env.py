@@ -20,6 +20,11 @@ Every cell warms up first, then is timed ``--repeats`` times over at least ``--s
 The table gives the best and the median wall-clock rate and the best rate in process CPU time.
 Other jobs may share the machine: the best-of is the cleaner number, the median shows the noise,
 and CPU time leaves out the time the process waited for a core.
+
+Then the target (5,000 single-environment slots/s at (40, 4)) against the code before issue 17's
+changes (the baseline commit of ``baseline.py``, loaded from git into this process): the old and
+the new ``WpmecEnv`` stepped alternately in the ``fallback`` and ``serve`` modes, best of many
+short runs, with the ratio new / old. ``--no-baseline`` skips it (no git checkout).
 """
 from __future__ import annotations
 
@@ -35,6 +40,7 @@ from pathlib import Path
 _SIM = Path(__file__).resolve().parents[2] / "ros_ws" / "src" / "wpmec_sim"
 if _SIM.is_dir():
     sys.path.insert(0, str(_SIM))
+sys.path.insert(0, str(Path(__file__).resolve().parent))      # baseline.py
 
 import numpy as np  # noqa: E402
 
@@ -94,11 +100,17 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=7, help="timed runs per cell")
     ap.add_argument("--seconds", type=float, default=0.4, help="minimum duration of a run")
     ap.add_argument("--modes", default=",".join(MODES), help="comma-separated step kinds")
+    ap.add_argument("--no-baseline", dest="baseline", action="store_false",
+                    help="skip the comparison with the baseline commit")
+    ap.add_argument("--only-baseline", action="store_true", help="only the comparison")
     args = ap.parse_args(argv)
     modes = [x for x in args.modes.split(",") if x]
 
     print(f"python {platform.python_version()}, numpy {np.__version__}, {os.cpu_count()} CPUs, "
           f"load average {os.getloadavg()[0]:.2f} at start (other jobs may share the machine)\n")
+    if args.only_baseline:
+        compare_with_baseline()
+        return 0
     print("| M | U | N | step | best (wall) | median (wall) | best (CPU time) |")
     print("|---:|---:|---:|---|---:|---:|---:|")
     for m, u in SHAPES:
@@ -109,7 +121,64 @@ def main(argv=None) -> int:
                       f"{statistics.median(wall):,.0f} | {max(cpu):,.0f} |", flush=True)
     print(f"\nslots/s for N = 1, environment-slots/s (N x steps/s) for N = 64; "
           f"{args.repeats} runs per cell; load average {os.getloadavg()[0]:.2f} at the end.")
+    if args.baseline:
+        print()
+        compare_with_baseline()
     return 0
+
+
+TARGET_SLOTS_PER_S = 5000     # issue 17: one environment at (M, U) = (40, 4)
+
+
+def _env_step(env_module, m, u, mode):
+    cfg = make_config({"world": {"num_devices": m, "num_uavs": u}})
+    env = env_module.WpmecEnv(cfg, 1)
+    env.reset(seed=0)
+
+    def step():
+        decision = env_module.loiter_decision(env.state)
+        if mode == "serve":
+            decision.beta[:] = 1
+        env.step(decision)
+    for _ in range(50):                       # past the start, as time_cell's warm-up
+        step()
+    return step, env
+
+
+def _best_rate(step, rounds=300, inner=4):
+    best = float("inf")
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for _ in range(inner):
+            step()
+        best = min(best, time.perf_counter() - t0)
+    return inner / best
+
+
+def compare_with_baseline() -> None:
+    """One environment at (40, 4): today's env against the baseline's, alternately."""
+    import baseline
+    from wpmec_sim import env as env_now
+    env_old = baseline.load("wpmec_sim.env")
+    print(f"One environment (N = 1), best slots/s of short runs; baseline = commit "
+          f"{baseline.BASELINE_COMMIT}; load average {os.getloadavg()[0]:.2f}\n")
+    print("| M | U | step | baseline slots/s | now slots/s | now / baseline | target |")
+    print("|---:|---:|---|---:|---:|---:|---|")
+    for m, u in SHAPES:
+        for mode in ("fallback", "serve"):
+            (old, env_o), (new, env_n) = _env_step(env_old, m, u, mode), _env_step(env_now, m, u,
+                                                                                   mode)
+            rates = [(_best_rate(old), _best_rate(new)) for _ in range(5)]   # interleaved
+            r_old, r_new = max(r[0] for r in rates), max(r[1] for r in rates)
+            same = (np.array_equal(env_o.state.device_energy, env_n.state.device_energy)
+                    and np.array_equal(env_o.state.uav_energy, env_n.state.uav_energy))
+            target = ""
+            if (m, u) == (40, 4):
+                target = (f"{TARGET_SLOTS_PER_S:,}: "
+                          f"{'met' if r_new >= TARGET_SLOTS_PER_S else 'not met'}")
+            print(f"| {m} | {u} | {mode} | {r_old:,.0f} | {r_new:,.0f} | {r_new / r_old:.2f} | "
+                  f"{target}{'' if same else ' STATES DIFFER'} |", flush=True)
+    print(f"\nload average {os.getloadavg()[0]:.2f} at the end.")
 
 
 if __name__ == "__main__":

@@ -41,6 +41,11 @@ from wpmec_sim.config import TAU_RULES
 from wpmec_sim.physics import DeviceDecision, alpha_threshold
 
 OBJECTIVES = ("efficiency", "bits")
+# One environment (N = 1) with tau free takes ``_mural_single``: the same per-device arithmetic
+# as ``_mural`` and the per-environment part in Python floats (a numpy call on a (1,) array
+# costs a microsecond; the slot's answer is bit for bit the same). False: always ``_mural``,
+# the reference the tests and benchmarks compare it with.
+SINGLE_FAST_PATH = True
 # A constraint counts as met when tau is within TAU_TOL of its bound (see _bounds).
 TAU_TOL = 1e-12
 # Division by zero and overflow to inf are part of the bound arithmetic (see _bounds).
@@ -97,18 +102,22 @@ def _stack_inputs(energy, harvest_power, rate, tx_power):
     """The four (N, M) inputs as one (4, N, M) float array [E, p_h, P, R].
 
     One min/max checks all inputs at once; the per-argument check runs only to name a bad one.
+    Float64 arrays of one shape (what the environment and the nodes pass) are stacked in one
+    call; anything else is converted argument by argument first.
     """
-    arrays = [_as_float(name, v) for (name, _), v in zip(_INPUTS, (energy, harvest_power,
-                                                                     tx_power, rate))]
-    shape = arrays[0].shape
+    arrays = (energy, harvest_power, tx_power, rate)
+    shape = getattr(energy, "shape", None)
+    if not all(type(a) is np.ndarray and a.dtype == np.float64 and a.shape == shape
+               for a in arrays):
+        arrays = [_as_float(name, v) for (name, _), v in zip(_INPUTS, arrays)]
+        shape = arrays[0].shape
     if len(shape) not in (1, 2):
         raise ValueError(f"energy: expected shape (M,) or (N, M), got {shape}")
     for (name, _), a in zip(_INPUTS[1:], arrays[1:]):
         if a.shape != shape:
             raise ValueError(f"{name}: shape {a.shape} disagrees with energy's {shape}")
     n, m = (1, shape[0]) if len(shape) == 1 else shape
-    x = np.empty((4, n, m))
-    x[0], x[1], x[2], x[3] = arrays
+    x = np.concatenate(arrays).reshape(4, n, m)
     if x.size and not (x.min() >= 0.0 and x.max() < np.inf):  # NaN fails both comparisons
         for (name, unit), a in zip(_INPUTS, arrays):
             _raise_bad(name, unit, a)
@@ -116,6 +125,9 @@ def _stack_inputs(energy, harvest_power, rate, tx_power):
 
 
 def _uav_power(uav_power, n: int) -> np.ndarray:
+    if type(uav_power) is np.ndarray and uav_power.shape == (1,) == (n,) \
+            and uav_power.dtype == np.float64 and 0.0 < uav_power.item() < np.inf:
+        return uav_power   # one environment's (N,) float64 array, valid: nothing to convert
     u = _as_float("uav_power", uav_power)
     if u.ndim == 0:
         u = np.full(n, float(u))
@@ -163,22 +175,40 @@ def _bounds(x, al, p_loc, T):
     say); that costs at most TAU_TOL (P + p_h) T J.
     """
     E, ph, P = x[0], x[1], x[2]
+    zero, one, tol, p_loc, per_slot = _bound_constants(p_loc, T, E.ndim)
     tp = ph + P
-    tp += 0.0                                  # -0.0 inputs: make every zero +0 (see above)
+    tp += zero                                 # -0.0 inputs: make every zero +0 (see above)
     d1 = np.where(al, P, -ph)
     d1 += p_loc                                # p_loc is +0 or positive: d1 is never -0.0
-    np.maximum(d1, 0.0, out=d1)
-    e1 = E * ((1.0 + TAU_TOL) / T)             # e, relaxed
-    u = E * (1.0 / T)
+    np.maximum(d1, zero, out=d1)
+    e1, u = E * per_slot                       # E (1 + TAU_TOL) / T (e, relaxed) and E / T
     u -= p_loc
-    u += TAU_TOL * tp                          # e - p_loc, relaxed
+    u += tol * tp                              # e - p_loc, relaxed
     g = np.where(al, u + ph, P - u)
     r1 = g / tp
-    hi = np.fmin(e1 / d1, 1.0)
+    hi = np.fmin(e1 / d1, one)
     np.fmin(hi, r1, out=hi, where=al)
-    lo = np.fmax(r1, 0.0)
-    np.copyto(lo, 0.0, where=al)
+    lo = np.fmax(r1, zero)
+    np.copyto(lo, zero, where=al)
     return lo, hi, (d1, e1, g, tp)
+
+
+_BOUND_CONSTANTS: dict = {}
+
+
+def _bound_constants(p_loc: float, T: float, ndim: int):
+    """_bounds' constants as float64 arrays (a Python float operand costs a conversion per
+    call), the two per-slot factors stacked so that one multiplication gives both; the same
+    values as the float expressions, so no bit changes."""
+    key = (p_loc, T, ndim)
+    hit = _BOUND_CONSTANTS.get(key)
+    if hit is None:
+        if len(_BOUND_CONSTANTS) >= 64:
+            _BOUND_CONSTANTS.clear()
+        per_slot = np.array(((1.0 + TAU_TOL) / T, 1.0 / T)).reshape((2,) + (1,) * ndim)
+        hit = _BOUND_CONSTANTS[key] = (np.array(0.0), np.array(1.0), np.array(TAU_TOL),
+                                       np.array(p_loc), per_slot)
+    return hit
 
 
 def _constraints(terms, al):
@@ -327,6 +357,11 @@ def schedule_devices(energy, harvest_power, rate, tx_power, uav_power, device,
     with np.errstate(**_QUIET):
         if objective == "bits" and al is None:
             return _scr(x, uav, p_loc, b_loc, theta, T, fixed, local)
+        if n == 1 and m and fixed is None and SINGLE_FAST_PATH:
+            decision = _mural_single(x, uav, al, p_loc, b_loc, theta, T, objective, tau_rule,
+                                     local)
+            if decision is not None:
+                return decision
         return _mural(x, uav, al, p_loc, b_loc, theta, T, objective, tau_rule, fixed, local)
 
 
@@ -381,6 +416,47 @@ def _mural(x, uav, al, p_loc, b_loc, theta, T, objective, tau_rule, fixed, local
     return DeviceDecision(alpha=al.astype(np.int8), tau=tau, local=local, starved=starved,
                           n_starved=starved.sum(-1), infeasible=infeasible, shortfall=shortfall,
                           lower=lower, upper=upper, objective=value, theorem3_differs=differs)
+
+
+def _mural_single(x, uav, al, p_loc, b_loc, theta, T, objective, tau_rule, local):
+    """``_mural`` for one environment (x (4, 1, M)) and a free tau: the same per-device arrays
+    (``_bounds``, ``_joint``, ``_abcd``'s sums), then the per-environment scalars in Python
+    floats, which round as numpy's float64 does. None when the slot is infeasible: the batched
+    ``_mural`` minimises the shortfall then."""
+    if al is None:
+        al = x[0] > theta                     # alpha* (13)
+    lo, hi, _ = _bounds(x, al, p_loc, T)
+    starved = lo > hi
+    lower, upper = _joint(lo, hi, starved)
+    lower, upper = lower.item(), upper.item()
+    if lower > upper:
+        return None
+    m = x.shape[-1]
+    uav = uav.item()
+    # _abcd's sums (the same (2, 2, 1, M) products summed over M), then its scalar terms
+    (C, D), (A, B) = (x[2:4, None] * np.where(al, _W1, _W2)).sum(axis=-1)[..., 0].tolist()
+    B = B + m * b_loc
+    D = D + (m * p_loc + uav)
+    if objective == "bits":                           # maximise A tau + B: C = 0, D = 1
+        C, D = 0.0, 1.0
+    up_exact = A * D > B * C                          # AD - BC > 0: f increasing, upper end
+    up_thm3 = A > 0.0
+    up = up_thm3 if tau_rule == "theorem3" else up_exact
+    tau = upper if up else lower
+    differs = up_exact != up_thm3 and upper > lower + 4 * TAU_TOL
+    value = A * tau + B                               # bits/s at tau
+    if objective == "bits":
+        value = value * T
+    else:   # the power is at least the UAVs' (as np.maximum: NaN stays)
+        power = C * tau + D
+        value = value / (power if not power < uav else uav)
+    # the (1,) results as slices of one array per dtype (one allocation each)
+    f = np.array((tau, 0.0, lower, upper, value))
+    b = np.array((False, differs))
+    return DeviceDecision(alpha=al.astype(np.int8), tau=f[0:1], local=local, starved=starved,
+                          n_starved=np.array((np.count_nonzero(starved),)),
+                          infeasible=b[0:1], shortfall=f[1:2], lower=f[2:3], upper=f[3:4],
+                          objective=f[4:5], theorem3_differs=b[1:2])
 
 
 # --------------------------------------------------------------------------------------------

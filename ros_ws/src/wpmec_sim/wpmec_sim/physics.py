@@ -11,6 +11,7 @@ the efficiency and the energy audit, and moves the devices.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields, replace
 from typing import Callable
 
@@ -192,6 +193,12 @@ def _c(value) -> np.ndarray:
 
 
 _ZERO, _ONE, _THREE = _c(0.0), _c(1.0), _c(3.0)
+
+# One environment (N = 1) takes fast paths where numpy's per-call cost dominates: the UAV books,
+# the totals and the record in Python floats, with the same operations in the same order (the
+# transcendental functions stay numpy's, which may round unlike math's). False: the batched
+# code for every N, the reference that the tests compare the fast paths with, bit for bit.
+SINGLE_FAST_PATH = True
 
 
 class _Derived:
@@ -430,7 +437,34 @@ def account_slot(state: ObservedState, plan: SlotPlan, devices: DeviceDecision,
     k = _derived(cfg)
     T = k.slot_length
     n, n_uav = plan.beta.shape
+    single = n == 1 and SINGLE_FAST_PATH
 
+    if single:
+        (violation, beta, uav_after, forced, uav_sums) = _uav_books_single(state, plan, cfg, k)
+        e_uav, h_uav, w_uav, unpaid_sum, u_before, u_after, n_violations, u_t1 = uav_sums
+    else:
+        (violation, beta, uav_after, forced, e_uav, h_uav, w_uav, unpaid_sum, u_before,
+         u_after, n_violations, u_t1) = _uav_books(state, plan, cfg, k)
+
+    rate, tx = plan.rate, plan.tx_power
+    if forced:  # targets change where a serving UAV was forced to charge: redo those envs
+        redo = violation.any(axis=1)
+        if redo.all():
+            rate, _, tx = _device_links(state.device_xy, plan.uav_xy, beta, cfg, False)
+        else:
+            e = redo.nonzero()[0]
+            rate, tx = rate.copy(), tx.copy()
+            rate[e], _, tx[e] = _device_links(state.device_xy[e], plan.uav_xy[e], beta[e], cfg,
+                                              False)
+    return _device_books(state, plan, devices, k, rate, tx, single, violation, beta, uav_after,
+                         e_uav, h_uav, w_uav, unpaid_sum, u_before, u_after, n_violations, u_t1)
+
+
+def _uav_books(state, plan, cfg, k):
+    """The UAVs' side of account_slot, batched: forced charging where the requested beta
+    cannot be paid, the laser harvest of the charging UAVs, the books and their sums."""
+    T = k.slot_length
+    n, n_uav = plan.beta.shape
     # UAVs: forced charging where the requested beta cannot be paid.
     serve_cost = T * (plan.flight_power + k.uav_cpu_power)
     violation = (plan.beta == 1) & (state.uav_energy < serve_cost)
@@ -460,17 +494,98 @@ def account_slot(state: ObservedState, plan: SlotPlan, devices: DeviceDecision,
     uav_sums = np.add.reduce(uav_rows, axis=-1)
     e_uav, h_uav, w_uav, unpaid_sum, u_before, u_after = uav_sums[:6]
     n_violations, u_t1 = uav_sums[6:].astype(np.int_)
+    return (violation, beta, uav_after, forced, e_uav, h_uav, w_uav, unpaid_sum, u_before,
+            u_after, n_violations, u_t1)
 
-    rate, tx = plan.rate, plan.tx_power
-    if forced:  # targets change where a serving UAV was forced to charge: redo those envs
-        redo = violation.any(axis=1)
-        if redo.all():
-            rate, _, tx = _device_links(state.device_xy, plan.uav_xy, beta, cfg, False)
-        else:
-            e = redo.nonzero()[0]
-            rate, tx = rate.copy(), tx.copy()
-            rate[e], _, tx[e] = _device_links(state.device_xy[e], plan.uav_xy[e], beta[e], cfg,
-                                              False)
+
+def _uav_books_single(state, plan, cfg, k):
+    """``_uav_books`` for one environment in Python floats (U numbers: a numpy call costs more
+    than the arithmetic), the same operations in the same order; the sums over the UAVs in
+    numpy's order (``_sum_like_numpy``). Returns the (1, U) arrays and the sums as numbers."""
+    T = k.slot_length.item()
+    cpu_power, cpu_energy = k.uav_cpu_power.item(), k.uav_cpu_energy.item()
+    capacity = k.uav_capacity.item()
+    flight = plan.flight_power[0].tolist()
+    energy = state.uav_energy[0].tolist()
+    requested = plan.beta[0].tolist()
+    violation = [b == 1 and e < T * (f + cpu_power) for b, e, f in zip(requested, energy, flight)]
+    beta = [0 if v else b for b, v in zip(requested, violation)]
+    serving = [float(b) for b in beta]
+    if all(beta):                      # nobody charges: no laser harvest to compute
+        harvest = [0.0] * len(beta)
+    else:
+        laser = k.laser_energy.item()
+        harvest = [laser * g * (1.0 - s)
+                   for g, s in zip(_laser_gain_single(plan.uav_xy[0], k), serving)]
+    paid, unpaid, wasted, after = [], [], [], []
+    for f, s, e, h in zip(flight, serving, energy, harvest):
+        demand = T * f + s * cpu_energy
+        available = e + h
+        p = demand if demand <= available or demand != demand else available  # np.minimum
+        paid.append(p)
+        unpaid.append(demand - p)
+        a = available - p
+        w = a - capacity
+        w = w if not w < 0.0 else 0.0                                            # np.maximum
+        wasted.append(w)
+        after.append(a - w)
+    violated = [float(v) for v in violation]
+    sums = [_sum_like_numpy(row) for row in (paid, harvest, wasted, unpaid, energy, after,
+                                             violated, serving)]
+    sums[6], sums[7] = int(sums[6]), int(sums[7])
+    return (np.array([violation]), np.array([beta], dtype=np.int8), np.array([after]),
+            any(violation), sums)
+
+
+def _laser_gain_single(uav_xy, k):
+    """laser_gain of one environment's (U, 2) positions as a list: the distances in Python
+    floats (sqrt is exact), the exponential by numpy as in ``laser_gain`` (math.exp may
+    round differently)."""
+    lx, ly = k.laser_xy.tolist()
+    dz2 = k.laser_dz2.item()
+    d = [math.sqrt(((x - lx) * (x - lx) + (y - ly) * (y - ly)) + dz2)
+         for x, y in uav_xy.tolist()]
+    g_theta, size, div = (k.laser_g_theta.item(), k.laser_beam_size.item(),
+                          k.laser_divergence.item())
+    exp = np.exp(k.laser_neg_attenuation * np.array(d)).tolist()
+    return [g_theta * e / ((size + div * x) * (size + div * x)) for e, x in zip(exp, d)]
+
+
+def _sum_like_numpy(values: list) -> float:
+    """sum(values) rounded exactly as ``np.add.reduce`` rounds a contiguous float64 row: +0.0
+    plus the pairwise sum (in order below 8 terms, 8 accumulators up to 128, halves beyond)."""
+    return 0.0 + _pairwise_sum(values)
+
+
+def _pairwise_sum(values: list) -> float:
+    n = len(values)
+    if n < 8:
+        res = 0.0
+        for v in values:
+            res += v
+        return res
+    if n <= 128:
+        r = values[:8]
+        i = 8
+        end = n - n % 8
+        while i < end:
+            r = [a + b for a, b in zip(r, values[i:i + 8])]
+            i += 8
+        res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+        for v in values[i:]:
+            res += v
+        return res
+    n2 = n // 2
+    n2 -= n2 % 8
+    return _pairwise_sum(values[:n2]) + _pairwise_sum(values[n2:])
+
+
+def _device_books(state, plan, devices, k, rate, tx, single, violation, beta, uav_after,
+                  e_uav, h_uav, w_uav, unpaid_sum, u_before, u_after, n_violations, u_t1):
+    """The devices' side of account_slot and the record (see there); ``single``: one
+    environment whose UAV sums are numbers, and so are the totals."""
+    T = k.slot_length
+    n, n_uav = beta.shape
 
     # Devices, both phases at once on a leading phase axis: off[p] where the device offloads in
     # phase p, which lasts dur[p] (tau T, then (1 - tau) T); local computing runs in both.
@@ -515,6 +630,11 @@ def account_slot(state: ObservedState, plan: SlotPlan, devices: DeviceDecision,
     minor = frac < _ONE                                  # any deficit, rounding included
     np.greater(np.logical_or(minor[0], minor[1]), dev_rows[7], out=dev_rows[9])
     dev_sums = np.add.reduce(dev_rows, axis=-1)
+    if single:
+        return _record_single(state.slot, dev_sums[:, 0].tolist(), m, n_uav, tau, violation,
+                              beta, plan.uav_xy, device_energy=energy, uav_energy=uav_after,
+                              uav_sums=(e_uav, h_uav, w_uav, unpaid_sum, u_before, u_after,
+                                        n_violations, u_t1))
     b_l, b_o, e_dev, h_dev, w_dev, e_before, e_after = dev_sums[:7]
     n_short, n_t1, n_short_rounding = dev_sums[7:].astype(np.int_)  # exact: sums of 0/1
 
@@ -537,6 +657,35 @@ def account_slot(state: ObservedState, plan: SlotPlan, devices: DeviceDecision,
         n_type1_uavs=u_t1, n_type2_uavs=n_uav - u_t1, audit_error=audit,
         beta=beta, uav_xy=plan.uav_xy)
     return record, energy, uav_after
+
+
+def _record_single(slot, dev_sums, m, n_uav, tau, violation, beta, uav_xy, *, device_energy,
+                   uav_energy, uav_sums):
+    """The totals and the SlotRecord of one environment in Python floats: the operations of
+    the batched code in its order; the (1,) fields are slices of one array per dtype."""
+    b_l, b_o, e_dev, h_dev, w_dev, e_before, e_after, n_short, n_t1, n_short_r = dev_sums
+    e_uav, h_uav, w_uav, unpaid, u_before, u_after, n_violations, u_t1 = uav_sums
+    total_e = e_dev + e_uav
+    bits = b_l + b_o
+    efficiency = bits / total_e if total_e > 0.0 else 0.0
+    lhs = e_before + u_before + h_dev + h_uav
+    rhs = e_after + u_after + total_e + w_dev + w_uav
+    scale = abs(lhs)
+    audit = abs(lhs - rhs) / (scale if scale >= 1e-12 or scale != scale else 1e-12)
+    f = np.array((b_l, b_o, bits, e_dev, e_uav, total_e, efficiency, h_dev, h_uav, w_dev,
+                  w_uav, unpaid, tau.item(), audit))
+    n_t1, n_u1 = int(n_t1), u_t1
+    i = np.array((n_violations, int(n_short), int(n_short_r), n_t1, m - n_t1, n_u1,
+                  n_uav - n_u1), dtype=np.int_)
+    record = SlotRecord(
+        slot=slot, bits_local=f[0:1], bits_offloaded=f[1:2], bits=f[2:3],
+        energy_devices=f[3:4], energy_uavs=f[4:5], energy=f[5:6], efficiency=f[6:7],
+        harvested_devices=f[7:8], harvested_uavs=f[8:9], wasted_devices=f[9:10],
+        wasted_uavs=f[10:11], uav_violation=violation, uav_violations=i[0:1],
+        uav_unpaid=f[11:12], device_shortfalls=i[1:2], device_shortfalls_rounding=i[2:3],
+        tau=f[12:13], n_type1_devices=i[3:4], n_type2_devices=i[4:5], n_type1_uavs=i[5:6],
+        n_type2_uavs=i[6:7], audit_error=f[13:14], beta=beta, uav_xy=uav_xy)
+    return record, device_energy, uav_energy
 
 
 # --------------------------------------------------------------------------------------------
