@@ -23,6 +23,7 @@ import argparse
 import os
 import platform
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -127,7 +128,11 @@ def compare_with_baseline(repeats: int) -> None:
     import baseline
     from wpmec_scheduler import device_side
     from wpmec_sim.env import WpmecEnv, loiter_decision
-    old = baseline.load("wpmec_scheduler.device_scheduling")
+    try:
+        old = baseline.load("wpmec_scheduler.device_scheduling")
+    except (OSError, subprocess.CalledProcessError) as exc:   # no git, or not this history
+        print(f"no comparison with the baseline commit {baseline.BASELINE_COMMIT}: {exc}")
+        return
     print(f"MURAL device side on a plan_slot (N = 1), best of single calls in us; baseline = "
           f"commit {baseline.BASELINE_COMMIT}; load average {os.getloadavg()[0]:.2f}\n")
     print("| M | baseline us | now us | baseline / now | target |")
