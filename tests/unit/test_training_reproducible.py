@@ -56,6 +56,12 @@ def test_several_seeds_keep_the_stated_one(tmp_path):
         assert json.loads((seed_dir(out, s) / "card.json").read_text())["seed"] == s
     assert per["3"]["weights_digest"] != per["5"]["weights_digest"]
     assert seed_model_dirs(seed_dir(out, 3)) == [seed_dir(out, 3)]   # a single-seed model
+    # an interrupted run resumes: a finished seed with the same settings is not trained again
+    said = []
+    again = train_seeds(CFG, TINY, out, [3, 5], algorithm="mural", log=said.append,
+                        evaluate_after=False)
+    assert sum("already trained" in line for line in said) == 2
+    assert again["training_seeds"]["per_seed"] == per
 
 
 def test_selection_rule_ties_go_to_the_lowest_seed():

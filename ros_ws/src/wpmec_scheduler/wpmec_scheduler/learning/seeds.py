@@ -51,6 +51,20 @@ def _train_one(cfg_dict: dict, hp_dict: dict, out: str, algorithm: str,
                  log=lambda m: None, algorithm=algorithm, evaluate_after=evaluate_after)
 
 
+def finished_card(directory: Path, job: tuple) -> dict | None:
+    """The card of a seed already trained in ``directory`` with exactly this job's scenario,
+    hyperparameters and algorithm (an interrupted multi-seed run resumes), else None."""
+    cfg_dict, hp_dict, _, algorithm, evaluate_after = job
+    try:
+        card = json.loads((directory / CARD).read_text())
+    except (OSError, ValueError):
+        return None
+    same = (card.get("config") == cfg_dict and card.get("hyperparameters") == hp_dict
+            and card.get("algorithm") == algorithm and "weights_digest" in card
+            and ("evaluation" in card or not evaluate_after))
+    return card if same else None
+
+
 def selected_seed(cards: dict[int, dict]) -> int:
     """SELECTION_RULE over {seed: card}."""
     def score(seed):
@@ -69,7 +83,11 @@ def train_seeds(cfg: WpmecConfig, hp: DistralConfig, out: str | Path, seeds: lis
     out = Path(out)
     jobs = {s: (to_dict(cfg.replace(world__seed=s)), to_dict(hp), str(seed_dir(out, s)),
                 algorithm, evaluate_after) for s in seeds}
-    cards: dict[int, dict] = {}
+    cards = {s: c for s, c in ((s, finished_card(seed_dir(out, s), job)) for s, job in jobs.items())
+             if c is not None}
+    for s in cards:
+        log(f"seed {s}: already trained with these settings, kept ({_line(cards[s])})")
+    jobs = {s: job for s, job in jobs.items() if s not in cards}
     if workers > 1:
         with ProcessPoolExecutor(max_workers=workers) as pool:
             futures = {s: pool.submit(_train_one, *job) for s, job in jobs.items()}
