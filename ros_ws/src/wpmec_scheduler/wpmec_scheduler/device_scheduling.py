@@ -1,7 +1,8 @@
 """MURAL's device side: device types alpha* (13) and the time allocation tau* (P2', Theorem 2).
 
-ROS-free and numpy only. Every function is batched over N environments x M devices and runs
-the same code for N = 1; there is no Python loop over devices or environments.
+ROS-free and numpy only. Every function is batched over N environments x M devices; there is
+no Python loop over devices or environments. One environment with a free tau takes
+``_mural_single`` (``SINGLE_FAST_PATH``), which gives the batched code's answer bit for bit.
 Specification: ``shared/docs/model.md`` sections 2, 3 and 6; the paper's Sec. IV-B and its
 appendices B-D (``shared/paper/mural-excerpt.tex``).
 
@@ -427,8 +428,12 @@ def _mural_single(x, uav, al, p_loc, b_loc, theta, T, objective, tau_rule, local
         al = x[0] > theta                     # alpha* (13)
     lo, hi, _ = _bounds(x, al, p_loc, T)
     starved = lo > hi
-    lower, upper = _joint(lo, hi, starved)
-    lower, upper = lower.item(), upper.item()
+    n_starved = np.count_nonzero(starved)
+    if n_starved:
+        lower, upper = _joint(lo, hi, starved)
+        lower, upper = lower.item(), upper.item()
+    else:   # _joint without its masks: the same maximum and minimum (lo >= 0 and hi <= 1)
+        lower, upper = max(0.0, lo.max().item()), min(1.0, hi.min().item())
     if lower > upper:
         return None
     m = x.shape[-1]
@@ -454,7 +459,7 @@ def _mural_single(x, uav, al, p_loc, b_loc, theta, T, objective, tau_rule, local
     f = np.array((tau, 0.0, lower, upper, value))
     b = np.array((False, differs))
     return DeviceDecision(alpha=al.astype(np.int8), tau=f[0:1], local=local, starved=starved,
-                          n_starved=np.array((np.count_nonzero(starved),)),
+                          n_starved=np.array((n_starved,)),
                           infeasible=b[0:1], shortfall=f[1:2], lower=f[2:3], upper=f[3:4],
                           objective=f[4:5], theorem3_differs=b[1:2])
 

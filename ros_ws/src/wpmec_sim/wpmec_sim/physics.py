@@ -1,7 +1,8 @@
 """The WPMEC physics core (``shared/docs/model.md`` sections 1-5), numpy only, no ROS.
 
 Everything is vectorised over a batch of N independent environments, M devices and U UAVs: one
-code path serves N = 1 and N = 64. Each environment draws from its own ``numpy.random.Generator``
+code path serves N = 1 and N = 64 (for N = 1 the UAV books and the record take a scalar fast
+path, ``SINGLE_FAST_PATH``, bit for bit equal to it). Each environment draws from its own ``numpy.random.Generator``
 seeded by its scenario seed, so member i of a batch is bit-for-bit the single run with seed i.
 
 The slot (section 5) is split in two calls so that schedulers can look at a slot before it runs:
