@@ -33,7 +33,7 @@ COPY requirements.txt docker/requirements-pip.txt /tmp/
 # The nodes' dependencies, pinned as in requirements.txt: the ROS 2 wheels, numpy and PyYAML (what
 # the package.xml files name as ROS/Debian dependencies), and the pip-only ones
 # (docker/requirements-pip.txt, which docker/Dockerfile.ros installs too). Not torch (its own
-# stage below), nor the test, plotting, training and build tools of requirements.txt.
+# step below), nor the test, plotting, training and build tools of requirements.txt.
 RUN grep -E '^(ros-jazzy-rclpy\[fastrtps\]|ros-jazzy-common-interfaces|numpy|PyYAML)==' \
         /tmp/requirements.txt > /tmp/requirements-ros.txt \
  && test "$(wc -l < /tmp/requirements-ros.txt)" = 4 \
@@ -43,6 +43,11 @@ RUN grep -E '^(ros-jazzy-rclpy\[fastrtps\]|ros-jazzy-common-interfaces|numpy|PyY
  && grep -E '^colcon-common-extensions==' /tmp/requirements.txt > /tmp/requirements-colcon.txt \
  && /opt/venv/bin/pip install -q --no-index --find-links /wheels --target /opt/colcon \
         -r /tmp/requirements-colcon.txt
+# torch and its dependencies in a directory of their own: the torch image adds only this layer
+# (before the sources: an edit of them does not reinstall torch).
+RUN grep -E '^torch==' /tmp/requirements.txt > /tmp/requirements-torch.txt \
+ && /opt/venv/bin/pip install -q --no-index --find-links /wheels --target /opt/torch \
+        -r /tmp/requirements-torch.txt
 # colcon runs on the venv's python with colcon itself only on PYTHONPATH: the installed
 # executables' shebangs are /opt/venv/bin/python3, and colcon stays out of the runtime stages.
 COPY ros_ws/src /ws/src
@@ -52,10 +57,6 @@ RUN PYTHONPATH=/opt/colcon /opt/venv/bin/python3 -m colcon --log-base /tmp/colco
  && bash -c 'source install/setup.bash && /opt/venv/bin/python3 -c "import sys, wpmec_sim.simulator_node, \
 wpmec_sim.recorder_node, wpmec_scheduler.device_scheduler_node, wpmec_scheduler.policy_node; \
 assert \"torch\" not in sys.modules; print(\"wpmec: node imports ok without torch\")"'
-# torch and its dependencies in a directory of their own: the torch image adds only this layer.
-RUN grep -E '^torch==' /tmp/requirements.txt > /tmp/requirements-torch.txt \
- && /opt/venv/bin/pip install -q --no-index --find-links /wheels --target /opt/torch \
-        -r /tmp/requirements-torch.txt
 
 # -- slim: the runtime of every node that does not need torch ------------------------------------
 FROM python AS slim

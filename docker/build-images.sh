@@ -37,7 +37,7 @@ trap 'rm -f "$snapshot"' EXIT
 context > "$snapshot"
 for target in slim torch; do
   start=$(date +%s)
-  $DOCKER build -q -f docker/Dockerfile --build-arg "BASE_IMAGE=$BASE_IMAGE" \
+  $DOCKER build -q --force-rm -f docker/Dockerfile --build-arg "BASE_IMAGE=$BASE_IMAGE" \
       --target "$target" -t "$IMAGE:$target" - < "$snapshot" >/dev/null
   size=$($DOCKER image inspect -f '{{.Size}}' "$IMAGE:$target")
   echo "build-images: $IMAGE:$target in $(( $(date +%s) - start )) s, $(( size / 1000000 )) MB (DOCKER_BUILDKIT=$DOCKER_BUILDKIT)"

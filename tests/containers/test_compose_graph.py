@@ -232,12 +232,15 @@ def slots_per_second(bag: dict) -> float:
 
 
 def assert_every_slot_recorded(bag: dict, slots: int, per_slot: list[dict]):
-    """Every slot's state, decisions and metrics are in the bag; the metrics equal the
-    simulator's (a slot re-run after a simulator restart may be there twice, with equal
-    physics)."""
+    """Every slot's state and metrics, and the decisions of every slot decided in time, are in
+    the bag; the metrics equal the simulator's (a slot re-run after a simulator restart may be
+    there twice, with equal physics)."""
+    decided = {int(m["slot"]) for m in per_slot if not m["missed"]}
     for topic in (T.STATE, T.METRICS, T.DEVICE_DECISION, T.UAV_DECISION, T.CLOCK):
         have = {s for s, _ in bag.get(topic, [])}
-        missing = sorted(set(range(slots)) - have)
+        # a slot missed while a decision node was down has no decision of it to record
+        want = decided if topic in (T.DEVICE_DECISION, T.UAV_DECISION) else set(range(slots))
+        missing = sorted(want - have)
         assert not missing, f"{topic}: slots {missing[:20]} ({len(missing)}) not in the bag"
     keep = [i for i, k in enumerate(T.METRICS_LABELS) if k not in GRAPH_ONLY]
     for slot, msg in bag[T.METRICS]:
@@ -279,12 +282,12 @@ def test_graph_across_containers_equals_headless(compose_run):
     run.up()
     first = wait_for(run.slots_done, 240, what="the first slot") and time.monotonic()
     REPORT["start_to_first_slot_s (up -d to slot 0 done, rate 5)"] = round(first - run.started, 1)
-    assert run.wait_exit("simulator", 120) == 0, run.all_logs()
-    REPORT["rate5_100_slots_wall_s (first slot to simulator exit)"] = round(time.monotonic() - first, 1)
 
-    # The DDS traffic went over the bridge: one network for the project, an address of its own
-    # for every container, no Fast DDS shared-memory segment in any, and each decision
-    # container received every state (the bag's bytes of /wpmec/state) on its interface.
+    # Mid-run (the nodes end with the run): the DDS traffic goes over the bridge. One network
+    # for the project, an address of its own for every container, no Fast DDS shared-memory
+    # segment in any, and each decision container has received the states so far (their bytes
+    # in the bag, checked below) on its network interface.
+    wait_for(lambda: run.slots_done() >= 60, 120, what="slot 60")
     nets = run.network_names()
     assert len(nets) == 1
     addresses = {}
@@ -292,13 +295,15 @@ def test_graph_across_containers_equals_headless(compose_run):
         net = run.state(s)["NetworkSettings"]["Networks"]
         assert len(net) == 1 and next(iter(net.values()))["NetworkID"].startswith(nets[0]), net
         addresses[s] = next(iter(net.values()))["IPAddress"]
-    assert len(set(addresses.values())) == len(SERVICES), addresses
+    assert len(set(addresses.values())) == len(SERVICES) and "" not in addresses.values(), addresses
     rx = {}
     for s in ("device_scheduler", "policy", "recorder"):
         c = run.container(s)
         shm = sh("docker", "exec", c, "ls", "-A", "/dev/shm").split()
         assert not [f for f in shm if "fastrtps" in f or "fast_datasharing" in f], (s, shm)
         rx[s] = int(sh("docker", "exec", c, "cat", "/sys/class/net/eth0/statistics/rx_bytes"))
+    assert run.wait_exit("simulator", 120) == 0, run.all_logs()
+    REPORT["rate5_100_slots_wall_s (first slot to simulator exit)"] = round(time.monotonic() - first, 1)
 
     stop_run_and_check_exits(run, dict.fromkeys(SERVICES, 0))
     doc = json.loads((run.run_dir / "summary.json").read_text())
@@ -318,7 +323,7 @@ def test_graph_across_containers_equals_headless(compose_run):
     bag = read_bag(run.run_dir / "bag")
     assert_every_slot_recorded(bag, slots, per_slot)
     assert sorted(s for s, _ in bag[T.METRICS]) == list(range(slots))
-    state_bytes = sum(len(m.data) for _, m in bag[T.STATE])
+    state_bytes = sum(len(m.data) for slot, m in bag[T.STATE] if slot < 50)
     for s, n in rx.items():
         assert n > state_bytes, (s, n, state_bytes)
     REPORT["state_bytes_per_run / rx_bytes of each container"] = {"state": state_bytes, **rx}
