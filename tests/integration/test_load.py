@@ -28,7 +28,7 @@ TRANSPORTS = {"default": {}, "udp": {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}}
 
 @pytest.mark.parametrize("transport", list(TRANSPORTS))
 def test_1000_devices_16_uavs_through_the_graph(start_graph, tmp_path, transport):
-    assert ALGORITHMS["greedy"][0] == "mural"
+    assert ALGORITHMS["greedy"].device_side == "mural"
     cfg = make_config(overrides=["world.num_devices=1000", "world.num_uavs=16"])
     env = TRANSPORTS[transport]
     graph = start_graph(cfg, algorithm="greedy", slots=SLOTS, visualization=True, record=True,
@@ -57,7 +57,8 @@ def test_1000_devices_16_uavs_through_the_graph(start_graph, tmp_path, transport
     for m in open_bag(tmp_path / "bag").messages():
         got.setdefault(m.topic, []).append(len(m.data))
     for topic, n in doc["published"].items():
-        assert len(got.get(topic, [])) == n == SLOTS, topic
+        # /wpmec/run: the run's start and end, not one a slot
+        assert len(got.get(topic, [])) == n == (2 if topic == T.RUN else SLOTS), topic
     rounds = sum(s["rounds"] for s in doc["per_slot"])
     assert len(got[T.DEVICE_DECISION]) == len(got[T.UAV_DECISION]) == rounds
     for topic in (T.STATE, T.DEVICE_DECISION, T.UAV_DECISION, T.METRICS, T.CLOCK):
