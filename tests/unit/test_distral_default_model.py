@@ -22,7 +22,11 @@ MARGIN = 1.10                   # MURAL's mean efficiency must be >= 1.10 x rand
 def test_default_model_card_is_complete_and_matches_its_weights():
     card = read_card(MODEL)
     cfg = make_config()
-    assert card["config"] == to_dict(cfg)                     # the default scenario, all of it
+    # the default scenario, all of it, but for the seed: the kept training seed's
+    kept = card["training_seeds"]["kept"]
+    assert card["seed"] == kept and kept in card["training_seeds"]["seeds"]
+    assert card["config"] == to_dict(cfg.replace(world__seed=kept))
+    assert len(card["training_seeds"]["seeds"]) >= 3
     assert card["num_uavs"] == 4 and card["device_side"] == "mural"
     assert card["training"]["wall_time_s"] < 15 * 60
     assert {"mural", "random", "greedy"} <= set(card["evaluation"]["scores"])

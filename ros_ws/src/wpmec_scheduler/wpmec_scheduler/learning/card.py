@@ -81,17 +81,24 @@ def weights_digest(agent: torch.nn.Module) -> str:
 
 
 def versions() -> dict:
+    """Library versions, the commit and whether the package's source differed from it."""
     import matplotlib
     out = {"python": platform.python_version(), "torch": torch.__version__,
            "numpy": np.__version__, "matplotlib": matplotlib.__version__,
            "platform": platform.platform()}
+    here = Path(__file__).resolve().parents[3]   # ros_ws/src: the four packages
     try:
-        out["git_commit"] = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True,
-                                           text=True, timeout=5,
-                                           cwd=Path(__file__).parent).stdout.strip() or None
+        out["git_commit"] = _git(["rev-parse", "HEAD"], here) or None
+        out["git_dirty"] = bool(_git(["status", "--porcelain", "--untracked-files=no", "."],
+                                     here))
     except (OSError, subprocess.SubprocessError):
-        out["git_commit"] = None
+        out["git_commit"], out["git_dirty"] = None, None
     return out
+
+
+def _git(args: list[str], cwd: Path) -> str:
+    return subprocess.run(["git", *args], capture_output=True, text=True, timeout=5,
+                          cwd=cwd).stdout.strip()
 
 
 def train_command(cfg: WpmecConfig, hp: DistralConfig, algorithm: str = "mural") -> str:

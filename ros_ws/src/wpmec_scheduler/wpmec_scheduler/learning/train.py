@@ -154,6 +154,7 @@ def train(cfg: WpmecConfig, hp: DistralConfig, out: str | Path, *, progress: boo
 
 def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> dict:
     seed = cfg.world.seed
+    provenance = versions()   # the code as it starts (a commit made during training is not it)
     rng = np.random.default_rng(seed)
     n_envs, n_uavs = hp.num_envs, cfg.world.num_uavs
     learned = alg.learned_module()
@@ -267,7 +268,7 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
     else:
         training["selected"] = "final weights"
     return _write_model(cfg, hp, out, alg, agent, device_side, training, returns, checks,
-                        evaluate_after)
+                        evaluate_after, provenance)
 
 
 def _training_summary(out, hp, returns, wall, learn_wall, validation_s, env_slots, learn_steps,
@@ -292,12 +293,12 @@ def _training_summary(out, hp, returns, wall, learn_wall, validation_s, env_slot
 
 
 def _write_model(cfg, hp, out, alg, agent, device_side, training, returns, checks,
-                 evaluate_after) -> dict:
+                 evaluate_after, provenance) -> dict:
     """weights.pt, card.json (with the held-out evaluation) and training_curve.png."""
     card = {
         "name": out.name, "seed": cfg.world.seed, "num_uavs": cfg.world.num_uavs,
         "device_side": device_side, "training": training, "config": to_dict(cfg),
-        "hyperparameters": to_dict(hp), "versions": versions(),
+        "hyperparameters": to_dict(hp), "versions": provenance,
         "command": train_command(cfg, hp, alg.name),
     }
     if alg.name != "mural":
