@@ -20,5 +20,8 @@ for pkg in wpmec_msgs_py wpmec_sim wpmec_scheduler wpmec_bringup; do
 done
 "$VENV/bin/python" -c "import rclpy, torch, numpy, mcap, wpmec_sim, wpmec_scheduler, wpmec_msgs_py, wpmec_bringup" \
   || { echo "bootstrap: import check failed" >&2; exit 1; }
+# Byte-compile the packages once: this environment may set PYTHONDONTWRITEBYTECODE, and then
+# every node process would compile the sources again at start (physics alone ~135 ms).
+"$VENV/bin/python" -m compileall -q ros_ws/src > /dev/null
 echo "$want" > "$STAMP"
 echo "bootstrap: ready ($VENV)"

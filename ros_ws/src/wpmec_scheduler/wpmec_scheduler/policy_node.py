@@ -15,7 +15,7 @@ from wpmec_msgs_py.contract import DeviceDecisionMsg, StateMsg
 
 from wpmec_sim.config import ConfigError, param
 
-from .algorithms import algorithm_names, make_algorithm
+from .algorithms import algorithm_names, make_algorithm, spec
 from .node_common import DecisionNode, run_node
 from .policy import single_thread_inference
 from .protocols import PolicyProtocol
@@ -32,7 +32,8 @@ class PolicyParams:
 class PolicyNode(DecisionNode):
     def __init__(self):
         super().__init__("policy", PolicyParams, "policy.")
-        single_thread_inference()
+        if spec(self.params.algorithm).policy is None:   # a learned UAV side: torch
+            single_thread_inference()
         try:
             self.policy, _ = make_algorithm(self.params.algorithm, self.cfg,
                                             self.params.model_dir or None)
