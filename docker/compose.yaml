@@ -6,10 +6,11 @@
 #
 #   export WPMEC_RUN=try1 ROS_DOMAIN_ID=42
 #   docker-compose -p wpmec-try1 -f docker/compose.yaml up -d     # or: docker compose ...
-#   docker wait wpmec-try1_simulator_1       # v2: wpmec-try1-simulator-1; exits 0 after its slots
-#   docker-compose -p wpmec-try1 -f docker/compose.yaml stop      # SIGINT: the others exit 0,
-#                                                                 # the recorder closes its bag
+#   docker wait wpmec-try1_simulator_1       # v2: wpmec-try1-simulator-1; exits 0 after its slots,
+#                                            # the other nodes end with the run (exit 0)
 #   docker-compose -p wpmec-try1 -f docker/compose.yaml ps        # every service: Exit 0
+#   docker-compose -p wpmec-try1 -f docker/compose.yaml stop      # mid-run: SIGINT, each exits 0,
+#                                                                 # the recorder closes its bag
 #   docker-compose -p wpmec-try1 -f docker/compose.yaml down      # containers and network gone
 #
 # Results go to ${WPMEC_RUNS:-../runs}/<WPMEC_RUN>/ on the host: summary.json and checkpoint.npz
