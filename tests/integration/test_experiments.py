@@ -16,6 +16,9 @@ def test_experiments_quick_writes_csv_plots_and_table(tmp_path):
     assert {r["algorithm"] for r in rows} == set(algorithm_names())
     assert {r["sweep"] for r in rows} == {"devices", "aps", "uavs"}
     for r in rows:
+        if r.get("missing"):   # TEAM has no model for U = 5 (reported, not invented)
+            assert r["algorithm"] == "team" and "no such model directory" in r["missing"]
+            continue
         assert float(r["efficiency_mbit_per_j"]) > 0 and float(r["energy_per_slot_j"]) > 0
     for name in ("sweep_devices.png", "sweep_aps.png", "sweep_uavs.png", "execution_time.png"):
         assert (out / name).stat().st_size > 10_000
@@ -26,8 +29,15 @@ def test_experiments_quick_writes_csv_plots_and_table(tmp_path):
     cached = {f: f.stat().st_mtime_ns for f in (out / "cache").glob("*.json")}
     readme = tmp_path / "README.md"
     readme.write_text("intro\n<!-- results:begin -->\nstale\n<!-- results:end -->\nrest\n")
-    # 4 distinct scenarios (the default point is shared by the three sweeps) x 2 seeds
-    assert len(cached) == 4 * 2 * len(algorithm_names())
+    # one cached run per distinct (algorithm, scenario, seed, training seed): 4 distinct
+    # scenarios (the default point is shared by the three sweeps) x 2 seeds x each algorithm's
+    # models there (every training seed of a learned one; a missing model is not cached)
+    default = {("devices", "40"), ("aps", "4"), ("uavs", "4")}
+    runs = {(r["algorithm"], "default" if (r["sweep"], r["value"]) in default
+             else (r["sweep"], r["value"]), r["seed"], r["training_seed"])
+            for r in rows if not r.get("missing")}
+    assert len(cached) == len(runs) >= 4 * 2 * len(algorithm_names()) - 2 * 1
+    assert {r["algorithm"] for r in rows if not r.get("missing")} == set(algorithm_names())
     res2 = subprocess.run([sys.executable, "-m", "wpmec_bringup.cli", "experiments", "--quick",
                            "--out", str(out), "--timing-slots", "5", "--readme", str(readme)],
                           capture_output=True, text=True, timeout=600)

@@ -20,6 +20,8 @@ from .common import progress
 def cmd_experiments(args) -> int:
     base = load_config(args.config, args.overrides)
     sweeps = QUICK if args.quick else FULL
+    if args.default_only:   # the base scenario alone (the point the three sweeps share)
+        sweeps = {"devices": (sweeps["devices"][0], [base.world.num_devices])}
     seeds = args.seeds if args.seeds is not None else (2 if args.quick else 5)
     slots = args.slots if args.slots is not None else (50 if args.quick else 300)
     algorithms = args.algorithms or algorithm_names()
@@ -63,6 +65,9 @@ def register(sub, name: str, help: str) -> None:
     p.add_argument("--quick", action="store_true",
                    help="small version: 2 values per sweep, 2 seeds, 50 slots (under 2 minutes)")
     p.add_argument("--algorithms", nargs="+", metavar="NAME", help="default: all of them")
+    p.add_argument("--default-only", action="store_true",
+                   help="only the base scenario (every algorithm, the seeds and slots as given), "
+                   "not the sweeps")
     p.add_argument("--seeds", type=int, help="seeds per point (default 5; --quick 2)")
     p.add_argument("--slots", type=int, help="slots per run (default 300; --quick 50)")
     p.add_argument("--timing-slots", type=int, default=30,
