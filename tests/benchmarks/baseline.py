@@ -43,3 +43,13 @@ def load(name: str, commit: str = BASELINE_COMMIT):
     sys.modules[mod_name] = module
     exec(compile(source, f"{commit}:{PATHS[name]}", "exec"), module.__dict__)
     return module
+
+
+def load_or_say_why(module: str):
+    """``load(module)``, or None after printing why there is no comparison (no git, or a
+    checkout without the baseline commit, e.g. a shallow clone)."""
+    try:
+        return load(module)
+    except (OSError, subprocess.CalledProcessError) as exc:
+        print(f"no comparison with the baseline commit {BASELINE_COMMIT}: {exc}")
+        return None

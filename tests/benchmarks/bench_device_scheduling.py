@@ -23,7 +23,6 @@ import argparse
 import os
 import platform
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -128,10 +127,8 @@ def compare_with_baseline(repeats: int) -> None:
     import baseline
     from wpmec_scheduler import device_side
     from wpmec_sim.env import WpmecEnv, loiter_decision
-    try:
-        old = baseline.load("wpmec_scheduler.device_scheduling")
-    except (OSError, subprocess.CalledProcessError) as exc:   # no git, or not this history
-        print(f"no comparison with the baseline commit {baseline.BASELINE_COMMIT}: {exc}")
+    old = baseline.load_or_say_why("wpmec_scheduler.device_scheduling")
+    if old is None:
         return
     print(f"MURAL device side on a plan_slot (N = 1), best of single calls in us; baseline = "
           f"commit {baseline.BASELINE_COMMIT}; load average {os.getloadavg()[0]:.2f}\n")

@@ -32,7 +32,6 @@ import argparse
 import os
 import platform
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -160,10 +159,8 @@ def compare_with_baseline() -> None:
     """One environment at (40, 4): today's env against the baseline's, alternately."""
     import baseline
     from wpmec_sim import env as env_now
-    try:
-        env_old = baseline.load("wpmec_sim.env")
-    except (OSError, subprocess.CalledProcessError) as exc:   # no git, or not this history
-        print(f"no comparison with the baseline commit {baseline.BASELINE_COMMIT}: {exc}")
+    env_old = baseline.load_or_say_why("wpmec_sim.env")
+    if env_old is None:
         return
     print(f"One environment (N = 1), best slots/s of short runs; baseline = commit "
           f"{baseline.BASELINE_COMMIT}; load average {os.getloadavg()[0]:.2f}\n")
