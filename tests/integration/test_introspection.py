@@ -106,7 +106,12 @@ def yaml_doc(text):
 
 
 def test_node_list(graph, capsys):
-    assert cli(capsys, "node", "list", *SPIN).split() == sorted(f"/{n}" for n in RUNNING)
+    # Discovery is eventual: a participant the shared context has not met yet shows up on a
+    # later call (the policy's, once, in a fresh-clone run), so wait for it, bounded.
+    want, end = sorted(f"/{n}" for n in RUNNING), time.monotonic() + 30
+    while (got := cli(capsys, "node", "list", *SPIN).split()) != want and time.monotonic() < end:
+        pass
+    assert got == want
     assert cli(capsys, "node", "list", "-c", *SPIN).strip() == str(len(RUNNING))
     hidden = cli(capsys, "node", "list", "-a", *SPIN).split()
     assert any(n.startswith("/_wpmec_cli_") for n in hidden)  # this command's own node
