@@ -57,7 +57,7 @@ class Probe:
     """The test's own node: parameter clients, and what arrives on /wpmec/metrics (receive
     time, slot, missed) and /wpmec/path/uav_0 (receive time, message)."""
 
-    def __init__(self, domain: int):
+    def __init__(self, domain: int, *, state: bool = False):
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=domain)
         self.node = rclpy.create_node("issue15_probe", context=self.ctx)
@@ -71,6 +71,9 @@ class Probe:
         p = T.uav_path_topic(0)
         self.node.create_subscription(p.msg_class, p.name,
                                       lambda m: self.paths.append((time.monotonic(), m)), p.qos)
+        if state:   # so that a run can wait for this probe (RunOptions.extra_state_subscribers)
+            s = T.topic(T.STATE)
+            self.node.create_subscription(s.msg_class, s.name, lambda m: None, s.subscriber_qos)
 
     def _on_metrics(self, msg):
         m = MetricsMsg.from_msg(msg)
@@ -305,9 +308,11 @@ def test_health_is_gathered_and_every_node_ends_with_the_run(tmp_path, domain):
 
 
 def test_path_poses_carry_the_time_of_their_slot(tmp_path, domain):
-    opt = RunOptions(algorithm="greedy", slots=12, rate=10.0,
+    # the simulator waits for the probe before slot 0 (a fresh-clone run ended its 12 slots
+    # before the probe had matched the path topic), and 40 slots leave it time to see 8 paths
+    opt = RunOptions(algorithm="greedy", slots=40, rate=10.0, extra_state_subscribers=1,
                      summary_path=str(tmp_path / "summary.json"))
-    probe = Probe(domain)
+    probe = Probe(domain, state=True)
     try:
         with Graph(CFG, opt, tmp_path, domain) as g:
             g.start()
