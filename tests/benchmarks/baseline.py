@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib.util
 import subprocess
+import time
 import sys
 from pathlib import Path
 
@@ -53,3 +54,15 @@ def load_or_say_why(module: str):
     except (OSError, subprocess.CalledProcessError) as exc:
         print(f"no comparison with the baseline commit {BASELINE_COMMIT}: {exc}")
         return None
+
+
+def best_seconds(call, rounds: int, inner: int) -> float:
+    """Best time of one call in seconds: the minimum over ``rounds`` runs of ``inner`` calls
+    (the run least disturbed by other jobs)."""
+    best = float("inf")
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for _ in range(inner):
+            call()
+        best = min(best, time.perf_counter() - t0)
+    return best / inner

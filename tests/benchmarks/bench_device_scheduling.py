@@ -113,13 +113,8 @@ TARGET_US = 100.0     # issue 17: one slot's alpha* + tau* at M = 100, N = 1
 def best_us(call, rounds: int = 400, inner: int = 5) -> float:
     """Best time of one call in microseconds: the minimum over ``rounds`` short runs (the one
     least disturbed by other jobs)."""
-    best = float("inf")
-    for _ in range(rounds):
-        t0 = time.perf_counter()
-        for _ in range(inner):
-            call()
-        best = min(best, time.perf_counter() - t0)
-    return best / inner * 1e6
+    import baseline
+    return baseline.best_seconds(call, rounds, inner) * 1e6
 
 
 def compare_with_baseline(repeats: int) -> None:

@@ -146,13 +146,8 @@ def _env_step(env_module, m, u, mode):
 
 
 def _best_rate(step, rounds=300, inner=4):
-    best = float("inf")
-    for _ in range(rounds):
-        t0 = time.perf_counter()
-        for _ in range(inner):
-            step()
-        best = min(best, time.perf_counter() - t0)
-    return inner / best
+    import baseline
+    return 1.0 / baseline.best_seconds(step, rounds, inner)
 
 
 def compare_with_baseline() -> None:
