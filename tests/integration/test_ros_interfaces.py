@@ -25,6 +25,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from wpmec_bringup.graph import Graph, RunOptions
 from wpmec_msgs_py import topics as T
 from wpmec_msgs_py.contract import MetricsMsg
+from wpmec_msgs_py.health import health_from_status
 from wpmec_msgs_py.tables import stamp_to_slot
 from wpmec_sim.bag import open_bag
 from wpmec_sim.config import make_config
@@ -71,9 +72,21 @@ class Probe:
         p = T.uav_path_topic(0)
         self.node.create_subscription(p.msg_class, p.name,
                                       lambda m: self.paths.append((time.monotonic(), m)), p.qos)
-        if state:   # so that a run can wait for this probe (RunOptions.extra_state_subscribers)
-            s = T.topic(T.STATE)
-            self.node.create_subscription(s.msg_class, s.name, lambda m: None, s.subscriber_qos)
+        self.health: dict[str, dict] = {}   # node -> its last counters on /diagnostics
+        d = T.DIAGNOSTICS_TOPIC
+        self.node.create_subscription(d.msg_class, d.name, self._on_diagnostics, d.qos)
+        if state:
+            self.subscribe_state()
+
+    def subscribe_state(self):
+        """Subscribe to the state: a run that waits for this probe
+        (RunOptions.extra_state_subscribers) starts once it has."""
+        s = T.topic(T.STATE)
+        self.node.create_subscription(s.msg_class, s.name, lambda m: None, s.subscriber_qos)
+
+    def _on_diagnostics(self, msg):
+        for status in msg.status:
+            self.health[status.name] = health_from_status(status)
 
     def _on_metrics(self, msg):
         m = MetricsMsg.from_msg(msg)
@@ -257,11 +270,17 @@ def test_two_worlds_back_to_back_lose_no_slot(tmp_path, domain):
 
 
 def test_health_is_gathered_and_every_node_ends_with_the_run(tmp_path, domain):
+    # The simulator holds slot 0 until the probe subscribes to the state, and the probe does so
+    # only once both decision nodes have said on /diagnostics that they dropped the malformed
+    # messages: a run at rate 0 once ended (60 slots) before they had been sent.
     slots = 60
     bag_dir = tmp_path / "bag"
     opt = RunOptions(algorithm="greedy", slots=slots, rate=0.0, record=True,
-                     bag_dir=str(bag_dir), summary_path=str(tmp_path / "summary.json"))
+                     bag_dir=str(bag_dir), summary_path=str(tmp_path / "summary.json"),
+                     extra_state_subscribers=1)
     probe = Probe(domain)
+    deciders = ("device_scheduler", "policy")
+    expected_drops = {T.STATE: {"header.frame_id:frame": 3}}
     try:
         t = T.topic(T.STATE)
         bad_pub = probe.node.create_publisher(t.msg_class, t.name, t.qos)
@@ -270,13 +289,16 @@ def test_health_is_gathered_and_every_node_ends_with_the_run(tmp_path, domain):
         bad.header.frame_id = "bogus"          # malformed: the decision nodes must count it
         with Graph(CFG, opt, tmp_path, domain) as g:
             g.start()
-            # the two decision nodes (and the recorder, which does not decode) subscribed
+            # the two decision nodes (and the recorder, which does not decode) subscribed, and
+            # the decision nodes are up (their first status)
             assert probe.until(lambda: bad_pub.get_subscription_count() >= 3, 60)
-            probe.until(lambda: False, 1.0)   # the subscribers see the match, too
+            assert probe.until(lambda: all(n in probe.health for n in deciders), 60), probe.health
             for _ in range(3):
                 bad_pub.publish(bad)
-            probe.until(lambda: False, 0.2)
-            assert len(probe.metrics) < slots - 10     # sent well before the run's end
+            assert probe.until(lambda: all(probe.health[n]["dropped"] == expected_drops
+                                           for n in deciders), 30), probe.health
+            assert probe.metrics == [], g.log_tail("simulator")   # the run waits for the probe
+            probe.subscribe_state()
             assert g.wait("simulator", 120) == 0, g.log_tail("simulator")
             t_end = time.monotonic()
             # every node ends by itself with the run, exit 0 (no signal from the test)
@@ -289,7 +311,7 @@ def test_health_is_gathered_and_every_node_ends_with_the_run(tmp_path, domain):
     nodes = doc["nodes"]
     assert set(nodes) == {"simulator", "device_scheduler", "policy", "recorder"}
     for name in ("device_scheduler", "policy"):
-        assert nodes[name]["dropped"] == {T.STATE: {"header.frame_id:frame": 3}}, nodes[name]
+        assert nodes[name]["dropped"] == expected_drops, nodes[name]
         assert nodes[name]["ended_run"] == doc["run_id"]
         assert nodes[name]["latency_s"]["count"] > 0
     assert nodes["device_scheduler"]["published"][T.DEVICE_DECISION] == \

@@ -11,7 +11,8 @@ had. (Seen a few times in the test suite: Fast DDS 2.14 waiting in
 ``DomainParticipant::set_listener`` while rmw destroys the participant, for more than 10 s.)
 
 Health and the run: every node publishes its counters on /diagnostics (``publish_health``,
-once a second, when a run ends and at exit; ``wpmec_msgs_py.health``). A node that
+once a second of steady time, so also before the run's /clock starts, when a run ends and at
+exit; ``wpmec_msgs_py.health``). A node that
 ``follow_run``s takes /wpmec/run: on a new run id (a new world) it calls ``on_new_run`` (the
 decision nodes start over), on the run's end ``on_run_end``: it reports its counters with
 ``ended_run`` and, unless its parameter ``stay_up`` is true, its work is done (exit 0).
@@ -30,6 +31,7 @@ from typing import Any, Callable
 import rclpy
 import rclpy.task
 from builtin_interfaces.msg import Time
+from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -164,7 +166,10 @@ class WpmecNode(Node):
         self.reported_end: str | None = None   # the run whose end the node has reported
         t = T.topic(T.DIAGNOSTICS)
         self._health_pub = self.create_publisher(t.msg_class, t.name, t.qos)
-        self._health_timer = self.create_timer(HEALTH_PERIOD_S, self.publish_health)
+        # on the steady clock: a node on sim time (the decision nodes) reports before the
+        # simulator's /clock starts, and while it waits for a run
+        self._health_timer = self.create_timer(HEALTH_PERIOD_S, self.publish_health,
+                                               clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     # -- health ---------------------------------------------------------------------------------
     def counters(self) -> dict[str, Any]:
