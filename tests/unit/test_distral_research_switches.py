@@ -1,5 +1,6 @@
 """The switches beyond the paper (DistralConfig.reward, others_beta, update_every,
-train_max_rounds, validate_batched): what each computes, and that a tiny run trains with them."""
+train_max_rounds, validate_batched, next_observation): what each computes, and that a tiny run
+trains with them."""
 import dataclasses
 
 import numpy as np
@@ -103,3 +104,51 @@ def test_tiny_run_with_every_switch():
     # slots 4, 6, ..., 20 (17 steps with update_every = 1)
     assert card["training"]["grad_steps"] == 9
     assert dataclasses.asdict(hp)["reward"] == "difference"
+
+
+def test_acted_next_observation_is_the_next_slots_acted_observation():
+    from wpmec_scheduler.distral.replay import ReplayBuffer, TransitionStore
+    obs = [np.full((2, 3, 4), t, np.float32) for t in range(3)]     # slot t's acted observation
+    act, rew = np.zeros((2, 3), np.int64), np.zeros((2, 3), np.float32)
+    first_round = {t: np.full((2, 3, 4), 10 + t, np.float32) for t in range(3)}
+    for how, expect in (("first_round", [10, 11, 12]), ("acted", [1, 2, 12])):
+        buf = ReplayBuffer(10, 3, 4)
+        store = TransitionStore(buf, how)
+        for t in range(3):
+            store.acted_on(obs[t])
+            store.add(obs[t], act, rew, lambda t=t: first_round[t])
+        store.end_episode(lambda: first_round[2])
+        assert buf.size == 6
+        # each slot's s is its own acted observation; s' the next slot's (acted) or round 1's
+        assert [buf.obs[2 * t, 0, 0] for t in range(3)] == [0, 1, 2]
+        assert [buf.next_obs[2 * t, 0, 0] for t in range(3)] == expect, how
+
+
+def test_tiny_run_with_acted_next_observation():
+    cfg = make_config({"world": {"num_devices": 6, "num_uavs": 2, "num_aps": 2}})
+    hp = DistralConfig(hidden=16, layers=1, episodes=4, num_envs=2, slots=10, learning_starts=8,
+                       batch_size=8, buffer_size=200, eval_seeds=1, eval_slots=5,
+                       others_beta="sequential", next_observation="acted", validate_every=0)
+    import tempfile
+    with tempfile.TemporaryDirectory() as d:
+        card = train(cfg, hp, d, progress=False, evaluate_after=False, log=lambda m: None)
+    # slot t's transition enters the buffer once slot t + 1 is decided: 8 transitions after
+    # slot 5, so updates in slots 5-10 and 11-20 of the 20 batched slots
+    assert card["training"]["grad_steps"] == 16
+
+
+def test_show_others_writes_what_encode_writes():
+    from wpmec_scheduler.distral.observation import encode_with_order, show_others
+    cfg = make_config({"world": {"num_uavs": 5}})
+    hp = DistralConfig()
+    state, _, _, sched = _slot(cfg, [[0, 18, 0, 1, 20]] * 3, n=3)
+    from wpmec_sim.env import loiter_decision
+    devices = sched(state, plan_slot(state, loiter_decision(state), cfg), cfg)
+    rng = np.random.default_rng(4)
+    obs, order = encode_with_order(state, devices, cfg, hp)
+    for k in range(6):
+        shown = rng.integers(0, 2, (3, 5)).astype(np.float64)
+        undecided = np.arange(5) >= k
+        show_others(obs, order, shown, undecided)
+        assert np.array_equal(obs, encode(state, devices, cfg, hp, others_beta=shown,
+                                          undecided=undecided))

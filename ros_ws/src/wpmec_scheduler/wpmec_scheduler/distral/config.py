@@ -61,6 +61,12 @@ class DistralConfig:
     grad_clip: float = param(10.0, "max global gradient norm per network group", gt=0)
     update_every: int = param(1, "batched slots between gradient rounds (not in the paper; 1: "
                               "every slot, Algorithm 1)", ge=1, le=64)
+    next_observation: str = param("first_round", "s' of a stored transition: first_round (the "
+                                  "next slot's round-1 observation, every other UAV shown as "
+                                  "present with last slot's beta) or acted (the observation the "
+                                  "UAV acts on in the next slot; with others_beta=sequential it "
+                                  "shows the choices of the UAVs before it, as the one acted on "
+                                  "at t does); not in the paper", choices=("first_round", "acted"))
     # -- credit assignment (not in the paper; credit.py) ------------------------------------
     reward: str = param("shared", "per-UAV reward: shared (19)-(20), the paper's, or difference "
                         "(eta minus eta of the same slot without UAV u's service, credit.py)",

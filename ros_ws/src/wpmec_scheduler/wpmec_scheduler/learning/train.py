@@ -7,8 +7,9 @@ Algorithm 1. Per batched slot:
    ``MuralPolicy`` mode ``sample``) until psi1-psi3 hold or I_max rounds: the same loop as in
    execution (Algorithm 2);
 2. the environments run the slot; every UAV gets R'_u (19)-(20), per slot (``env.rewards``);
-3. the joint transition (s_u of the final round, a_u, R'_u, s_u' of the next slot's first round)
-   of every environment goes to the replay buffer;
+3. the joint transition (s_u of the final round, a_u, R'_u, s_u' of the next slot's first round,
+   or with ``next_observation=acted`` the observation UAV u acts on in the next slot) of every
+   environment goes to the replay buffer;
 4. once ``learning_starts`` transitions are in, ``updates_per_slot`` times: one gradient step on
    every Q_u, then one on pi0, then the Polyak targets (``DistralLearner.update``).
 
@@ -55,7 +56,7 @@ from ..distral.config import DistralConfig
 from ..distral.model_io import save_model
 from ..distral.observation import encode, observation_size
 from ..distral.policy import MuralPolicy
-from ..distral.replay import ReplayBuffer
+from ..distral.replay import ReplayBuffer, TransitionStore
 from ..rollout import run_headless
 from .card import (convergence, plot_curve, train_command, versions, wall_at_episode,
                    weights_digest)
@@ -164,6 +165,7 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
     learner = learned.make_learner(agent, hp)
     policy = MuralPolicy(agent, hp, mode="sample", name=alg.name)
     buffer = ReplayBuffer(hp.buffer_size, n_uavs, observation_size(hp))
+    store = TransitionStore(buffer, hp.next_observation)
     env = WpmecEnv(training_scenario(cfg, hp), n_envs, device_scheduler=scheduler)
     writer = SummaryWriter(str(out / "tensorboard"))
     bar = _progress(hp.episodes, progress)
@@ -195,12 +197,13 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
                 d = decide_slot(env.state, policy, scheduler, decide_cfg)
                 obs, act = policy.last_obs, policy.last_actions
                 seen.append(obs)
+                store.acted_on(obs)
                 ep_servers += d.uav.beta.sum(axis=1)
                 _, env_rewards, *_ = env.step(d.uav, d.devices)
                 rew = np.asarray(learned.slot_rewards(env, env_rewards, cfg, hp), dtype=np.float64)
                 # store: the joint transition of every environment
-                buffer.add(obs, act, rew.astype(np.float32),
-                           first_round_observation(env, scheduler, hp))
+                store.add(obs, act, rew.astype(np.float32),
+                          lambda: first_round_observation(env, scheduler, hp))
                 rec = env.last_record
                 ep_reward += rew.mean(axis=1)
                 ep_eff += rec.efficiency
@@ -215,6 +218,7 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
                     for _ in range(hp.updates_per_slot):
                         losses.append(learner.update(to_tensors(buffer.sample(rng, hp.batch_size)),
                                                      to_tensors(buffer.sample(rng, hp.batch_size))))
+            store.end_episode(lambda: first_round_observation(env, scheduler, hp))
             # validate: the greedy policy on the validation seeds, keep the best checkpoint
             check = {}
             if hp.validate_every and ((it + 1) % hp.validate_every == 0 or it + 1 == iterations):
