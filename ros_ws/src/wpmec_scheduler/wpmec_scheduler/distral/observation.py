@@ -63,6 +63,31 @@ def encode(state: ObservedState, devices: DeviceDecision, cfg: WpmecConfig,
     ``others_beta`` (N, U): the beta shown for each UAV in the others' block (default: the
     state's last beta; ``DistralConfig.others_beta``); ``undecided`` (U,) bool: those UAVs' present
     flag is 0.5 instead of 1 (sequential decisions: not yet decided this round)."""
+    return encode_with_order(state, devices, cfg, hp, others_beta, undecided)[0]
+
+
+def show_others(obs: np.ndarray, order: np.ndarray, others_beta: np.ndarray,
+                undecided: np.ndarray) -> None:
+    """Rewrite, in place, the beta and present columns of the others' block of ``obs`` (from
+    ``encode_with_order``, whose ``order`` it takes) as ``encode`` would write them for
+    ``others_beta`` and ``undecided``: the same floats, without recomputing the rest (the
+    sequential decisions change only these columns from one UAV to the next)."""
+    n, u = others_beta.shape
+    if u < 2:
+        return
+    cols = OWN_FEATURES + GLOBAL_FEATURES + OTHER_FEATURES * np.arange(u - 1)
+    shown = np.broadcast_to(np.asarray(others_beta, dtype=np.float64)[:, None, :], (n, u, u))
+    flag = np.where(np.asarray(undecided, dtype=bool), 0.5, 1.0)
+    obs[..., cols + 3] = np.take_along_axis(shown, order, axis=-1)
+    obs[..., cols + 4] = np.take_along_axis(np.broadcast_to(flag[None, None, :], (n, u, u)),
+                                            order, axis=-1)
+
+
+def encode_with_order(state: ObservedState, devices: DeviceDecision, cfg: WpmecConfig,
+                      hp: DistralConfig, others_beta: np.ndarray | None = None,
+                      undecided: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``encode``'s observations and the order of the others' block: (N, U, U - 1) indices of
+    the other UAVs, nearest first (for ``show_others``)."""
     n, u = state.uav_energy.shape
     m = state.device_energy.shape[1]
     if u > hp.max_uavs:
@@ -126,4 +151,4 @@ def encode(state: ObservedState, devices: DeviceDecision, cfg: WpmecConfig,
     safe = np.maximum(count, 1)
     grid = np.stack([count / m, e_sum / safe, a_sum / safe], axis=-1).reshape(n, u, -1)
 
-    return np.concatenate([own, glob, others, grid], axis=-1).astype(np.float32)
+    return np.concatenate([own, glob, others, grid], axis=-1).astype(np.float32), order

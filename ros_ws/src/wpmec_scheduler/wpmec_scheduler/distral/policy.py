@@ -24,7 +24,7 @@ from wpmec_sim.physics import DeviceDecision, ObservedState, UavDecision
 from ..actions import NUM_ACTIONS, NUM_MOVES, decode_actions
 from .agent import DistralAgent
 from .config import DistralConfig
-from .observation import encode
+from .observation import encode, encode_with_order, show_others
 
 MODES = ("greedy", "sample")
 
@@ -81,13 +81,15 @@ class MuralPolicy:
         n, u = state.uav_beta.shape
         shown = state.uav_beta.astype(np.float64)
         obs_rows, logp_rows, actions = [], [], np.empty((n, u), dtype=np.int64)
+        # encoded once; from one UAV to the next only the others' beta and present flag change
+        obs, order = encode_with_order(state, devices, cfg, self.hp, others_beta=shown,
+                                       undecided=np.arange(u) >= 0)
         for k in range(u):
-            obs = encode(state, devices, cfg, self.hp, others_beta=shown,
-                         undecided=np.arange(u) >= k)
+            show_others(obs, order, shown, np.arange(u) >= k)
             logp = self._log_policies(obs)
             a = np.argmax(logp[:, k] + (noise[:, k] if np.ndim(noise) else 0.0), axis=-1)
             actions[:, k] = a
             shown[:, k] = a // NUM_MOVES
-            obs_rows.append(obs[:, k])
+            obs_rows.append(obs[:, k].copy())
             logp_rows.append(logp[:, k])
         return np.stack(obs_rows, axis=1), np.stack(logp_rows, axis=1), actions
