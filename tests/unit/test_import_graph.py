@@ -18,6 +18,7 @@ LAZY_PROJECT_IMPORTS = {
     ("wpmec_bringup.graph", "wpmec_sim.fault_injector_node"): "rclpy node",
     ("wpmec_bringup.cli.train", "wpmec_scheduler.learning.train"): "torch",
     ("wpmec_bringup.cli.train", "wpmec_scheduler.learning.seeds"): "torch",
+    ("wpmec_bringup.cli.ablation", "wpmec_scheduler.learning.ablation"): "torch",
 }
 
 

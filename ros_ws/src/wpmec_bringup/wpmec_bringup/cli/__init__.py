@@ -1,4 +1,4 @@
-"""The ``wpmec`` command: run, config, train, experiments, bag, node and topic.
+"""The ``wpmec`` command: run, config, train, experiments, ablation, bag, node and topic.
 
 One module per command (``cli/<module>.py`` with ``register(subparsers, name, help)``); the
 dispatch table below names them, and only the module of the command that runs is imported, so
@@ -21,6 +21,8 @@ COMMANDS = {
     "train": ("train", "train a learned UAV side (MURAL, TEAM, SCR) and write a model "
                        "directory"),
     "experiments": ("experiments", "run the sweeps of model.md section 9"),
+    "ablation": ("ablation", "MURAL's switches beyond the paper, each turned off, over "
+                             "training seeds"),
     "bag": ("bag", "recorded runs: info, play, compare, export, recover, whatif"),
     "node": ("introspection", "inspect the nodes of the ROS 2 graph (like ros2 node)"),
     "topic": ("introspection", "inspect the topics of the ROS 2 graph (like ros2 topic)"),
