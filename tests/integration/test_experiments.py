@@ -49,6 +49,14 @@ def test_experiments_quick_writes_csv_plots_and_table(tmp_path):
     assert "exp/sweep_devices.png" in text and "exp/results.md" in text
     assert "| algorithm | efficiency (Mbit/J) |" in text and "| lookahead |" in text
     assert "Targets of the learned UAV side met at" in text
+    # --sweeps: one sweep alone, from the same cache (nothing recomputed)
+    res3 = subprocess.run([sys.executable, "-m", "wpmec_bringup.cli", "experiments", "--quick",
+                           "--out", str(out), "--timing-slots", "5", "--sweeps", "uavs"],
+                          capture_output=True, text=True, timeout=600)
+    assert res3.returncode == 0, res3.stderr[-3000:]
+    assert {f: f.stat().st_mtime_ns for f in (out / "cache").glob("*.json")} == cached
+    only = list(csv.DictReader((out / "runs.csv").open()))
+    assert only == [r for r in rows if r["sweep"] == "uavs"]
 
 
 def test_experiments_refuses_unknown_algorithm(tmp_path):

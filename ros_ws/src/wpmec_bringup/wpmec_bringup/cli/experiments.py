@@ -20,8 +20,14 @@ from .common import progress
 def cmd_experiments(args) -> int:
     base = load_config(args.config, args.overrides)
     sweeps = QUICK if args.quick else FULL
+    if args.sweeps:
+        sweeps = {name: sweeps[name] for name in args.sweeps}
     if args.default_only:   # the base scenario alone (the point the three sweeps share)
-        sweeps = {"devices": (sweeps["devices"][0], [base.world.num_devices])}
+        sweeps = {"devices": (FULL["devices"][0], [base.world.num_devices])}
+    if args.readme and "devices" not in sweeps:
+        print("wpmec experiments: --readme takes the default point from the devices sweep; "
+              "add devices to --sweeps", file=sys.stderr)
+        return 2
     seeds = args.seeds if args.seeds is not None else (2 if args.quick else 5)
     slots = args.slots if args.slots is not None else (50 if args.quick else 300)
     algorithms = args.algorithms or algorithm_names()
@@ -65,6 +71,8 @@ def register(sub, name: str, help: str) -> None:
     p.add_argument("--quick", action="store_true",
                    help="small version: 2 values per sweep, 2 seeds, 50 slots (under 2 minutes)")
     p.add_argument("--algorithms", nargs="+", metavar="NAME", help="default: all of them")
+    p.add_argument("--sweeps", nargs="+", choices=tuple(FULL), metavar="SWEEP",
+                   help="only these sweeps: devices, aps, uavs (default: all three)")
     p.add_argument("--default-only", action="store_true",
                    help="only the base scenario (every algorithm, the seeds and slots as given), "
                    "not the sweeps")
