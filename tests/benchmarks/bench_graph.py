@@ -1,9 +1,12 @@
 """Slots per second through the node graph vs a bare rclpy relay with the same hops.
 
     .venv/bin/python tests/benchmarks/bench_graph.py [--slots 1000] [--sizes 40x4 100x8]
+        [--executors events single] [--domain 60]
 
-For each (M, U) it runs the real graph (simulator, device_scheduler, policy; the default
-algorithm, MURAL; rate 0; no recording) and
+For each (M, U) and each node executor named (``WPMEC_EXECUTOR``, ``node_main.make_executor``:
+rclpy's EventsExecutor, the default, or its Python SingleThreadedExecutor) it runs the real
+graph (simulator, device_scheduler, policy; the default algorithm, MURAL; rate 0; no
+recording) and
 reports slots/s after start-up, the mean decision latency and each node's peak RSS (VmHWM). In
 the same run it measures a bare relay of three rclpy processes passing a message of the state's
 size around the same hop sequence as one slot of the graph (state -> devices r1 -> uavs r1 ->
@@ -22,6 +25,7 @@ from pathlib import Path
 
 from wpmec_bringup.graph import Graph, RunOptions
 from wpmec_sim.config import make_config
+from wpmec_sim.node_main import EXECUTOR_ENV, EXECUTORS
 
 HOPS = 5  # greedy converges at round 2: state, devices r1, uavs r1, devices r2, uavs r2
 
@@ -33,11 +37,13 @@ def rss_peak_mb(pid: int) -> float:
     return float("nan")
 
 
-def run_graph(m: int, u: int, slots: int, domain: int) -> dict:
+def run_graph(m: int, u: int, slots: int, domain: int, executor: str = "") -> dict:
     cfg = make_config(overrides=[f"world.num_devices={m}", f"world.num_uavs={u}"])
     with tempfile.TemporaryDirectory() as d:
         opt = RunOptions(slots=slots, summary_path=f"{d}/summary.json", visualization=False)
-        with Graph(cfg, opt, Path(d), domain) as g:
+        env = {name: {EXECUTOR_ENV: executor} for name in ("simulator", "device_scheduler",
+                                                            "policy")} if executor else None
+        with Graph(cfg, opt, Path(d), domain, node_env=env) as g:
             g.start()
             peaks = {}
             while g.procs["simulator"].poll() is None:
@@ -112,20 +118,30 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--slots", type=int, default=1000)
     ap.add_argument("--sizes", nargs="+", default=["40x4", "100x8"])
+    ap.add_argument("--executors", nargs="+", default=["events"], choices=EXECUTORS,
+                    help="the nodes' executors to run the graph with, one row each")
+    ap.add_argument("--domain", type=int, default=60,
+                    help="ROS_DOMAIN_ID of the first run; each further run takes the next")
     args = ap.parse_args()
     print(f"machine: {os.cpu_count()} cores; load average {os.getloadavg()}")
-    print("| M | U | graph slots/s | mean decision latency (ms) | bare relay slots/s "
+    print("| M | U | executor | graph slots/s | mean decision latency (ms) | bare relay slots/s "
           "(5 hops) | graph / bare | misses | peak RSS MB (sim / sched / policy) |")
-    print("|---|---|---|---|---|---|---|---|")
-    for i, size in enumerate(args.sizes):
+    print("|---|---|---|---|---|---|---|---|---|")
+    domain = args.domain
+    for size in args.sizes:
         m, u = map(int, size.split("x"))
-        g = run_graph(m, u, args.slots, 60 + i)
         state_bytes = 36 * (m + u)  # the state table's row size times rows
-        bare = run_relay(args.slots, state_bytes, 70 + i)
-        peaks = g["peak_rss_mb"]
-        print(f"| {m} | {u} | {g['slots_per_s']:.0f} | {g['latency_ms']:.2f} | {bare:.0f} | "
-              f"{g['slots_per_s'] / bare:.2f} | {g['misses']} | {peaks.get('simulator', 0):.0f} / "
-              f"{peaks.get('device_scheduler', 0):.0f} / {peaks.get('policy', 0):.0f} |")
+        bare = run_relay(args.slots, state_bytes, domain)
+        for executor in args.executors:
+            domain += 1
+            g = run_graph(m, u, args.slots, domain, executor)
+            peaks = g["peak_rss_mb"]
+            print(f"| {m} | {u} | {executor} | {g['slots_per_s']:.0f} | {g['latency_ms']:.2f} | "
+                  f"{bare:.0f} | {g['slots_per_s'] / bare:.2f} | {g['misses']} | "
+                  f"{peaks.get('simulator', 0):.0f} / {peaks.get('device_scheduler', 0):.0f} / "
+                  f"{peaks.get('policy', 0):.0f} |", flush=True)
+        domain += 1
+    print(f"load average {os.getloadavg()} at the end")
 
 
 if __name__ == "__main__":

@@ -16,6 +16,12 @@ exit; ``wpmec_msgs_py.health``). A node that
 ``follow_run``s takes /wpmec/run: on a new run id (a new world) it calls ``on_new_run`` (the
 decision nodes start over), on the run's end ``on_run_end``: it reports its counters with
 ``ended_run`` and, unless its parameter ``stay_up`` is true, its work is done (exit 0).
+
+The executor (``make_executor``) is rclpy's EventsExecutor: its waiting and dispatch are C++,
+where the Python ``SingleThreadedExecutor`` rebuilds its wait set (every subscription, timer,
+service and QoS event handler of the node) on every wake, which cost more CPU than the rest of
+a slot (docs/benchmarks.md, "Where a graph slot's time goes"). ``WPMEC_EXECUTOR=single``
+selects the Python one, for comparison (``tests/benchmarks/bench_graph.py --executor``).
 """
 from __future__ import annotations
 
@@ -34,6 +40,7 @@ from builtin_interfaces.msg import Time
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental.events_executor import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from wpmec_msgs_py import topics as T
@@ -49,6 +56,8 @@ EXIT_GRACE_S = 5.0    # the longest the loop may take to notice a stop, or the t
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 HEALTH_PERIOD_S = 1.0  # how often a node publishes its counters on /diagnostics
 HEALTH_FLUSH_S = 0.5   # the longest a node waits for its last status to be acknowledged
+EXECUTOR_ENV = "WPMEC_EXECUTOR"   # events (the default) or single: see make_executor
+EXECUTORS = ("events", "single")
 
 
 @dataclass(frozen=True)
@@ -263,13 +272,25 @@ class WpmecNode(Node):
         """After the main loop, before the exit report."""
 
 
+def make_executor():
+    """The executor a node spins: rclpy's EventsExecutor, or with ``WPMEC_EXECUTOR=single``
+    its Python SingleThreadedExecutor. Both are spun by ``spin_once(timeout_sec=POLL_S)``, so
+    a stop request is seen within POLL_S either way."""
+    kind = os.environ.get(EXECUTOR_ENV, "") or EXECUTORS[0]
+    if kind == "events":
+        return EventsExecutor()
+    if kind == "single":
+        return SingleThreadedExecutor()
+    raise ConfigError(f"{EXECUTOR_ENV}: {kind!r} is not one of {', '.join(EXECUTORS)}")
+
+
 def spin_until_stopped(node: WpmecNode, stop: StopRequest) -> None:
     """Run the node's callbacks until a stop signal, the context's shutdown, or, for a node with
     a ``done`` future (the simulator), until it is done; then ``node.flush()``.
     (Not rclpy.spin_until_future_complete: the rclpy of Jazzy adds a done-callback to the
     future on every spin, ros2/rclpy#1371, which grew the simulator ~1.6 KB a slot in the
     20,000-slot soak.)"""
-    executor = SingleThreadedExecutor()
+    executor = make_executor()
     executor.add_node(node)
     done = node.done
     try:

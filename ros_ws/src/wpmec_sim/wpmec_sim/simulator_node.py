@@ -28,7 +28,6 @@ from pathlib import Path
 import numpy as np
 import rclpy.task
 from rclpy.duration import Duration
-from rclpy.executors import SingleThreadedExecutor
 from rosgraph_msgs.msg import Clock
 from wpmec_msgs_py import topics as T
 from wpmec_msgs_py.contract import DeviceDecisionMsg, InputGuard, UavDecisionMsg
@@ -41,7 +40,8 @@ from .checkpoint import CheckpointError, CheckpointWriter, iter_slot_journal, lo
 from .config import ConfigError, WpmecConfig, param, to_dict, validate
 from .messages import devices_from_msg, metrics_to_msg, state_to_msg, uav_from_msg
 from .metrics import format_summary, summarize
-from .node_main import POLL_S, CountingPublisher, StopRequest, WpmecNode, run_node
+from .node_main import (POLL_S, CountingPublisher, StopRequest, WpmecNode, make_executor,
+                        run_node)
 from .ros_params import declare_dataclass, read_dataclass, watch_parameters
 from .slot_coordinator import SlotCoordinator
 
@@ -355,7 +355,7 @@ class SimulatorNode(WpmecNode):
     def run(self, stop: StopRequest) -> None:
         """The slots, until done (or a stop signal); then the run's end: announce it, wait
         for the followers' reports of it (``end_timeout`` at most)."""
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(self)
         try:
             while not stop.requested.is_set() and rclpy.ok() and not self.done.done():
