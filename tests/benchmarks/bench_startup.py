@@ -5,10 +5,12 @@
 Runs ``wpmec run --slots 1 --no-viz --no-record`` in a temporary directory for each algorithm
 and prints, relative to the moment the command was started, when each node logged its first
 line (it has imported its modules, read its parameters and made its publishers: it is up),
-when the simulator began its run, and when the command ended (the one slot, the end reports
-and the shutdown included). With one slot, the first slot starts after the last node is up
-plus discovery and the simulator's settle time (0.5 s after every match is seen). Then the
-import time of each node's module (``python -X importtime``, cumulative, in microseconds).
+when the simulator began slot 0 (its line "start-up: slot 0 after ... s, how"), and when the
+command ended (the one slot, the end reports and the shutdown included). The first slot starts
+after the last node is up, discovery, and the decision nodes' announcements that their matches
+are complete (``simulator_node._wait_for_graph``; without them a settle time of 0.5 s). Then
+the import time of each node's module (``python -X importtime``, cumulative, in
+microseconds).
 """
 from __future__ import annotations
 
@@ -26,6 +28,7 @@ BIN = Path(sys.executable).parent
 NODE_MODULES = {"simulator": "wpmec_sim.simulator_node",
                 "device_scheduler": "wpmec_scheduler.device_scheduler_node",
                 "policy": "wpmec_scheduler.policy_node"}
+SLOT0 = "start-up: slot 0"     # the simulator's line when it begins slot 0
 LOG_LINE = re.compile(r"^\[(\w+)\] \[(\d+\.\d+)\] \[([\w.]+)\]: (.*)$")
 
 
@@ -39,11 +42,12 @@ def one_run(algorithm: str, domain: int) -> None:
         total = time.time() - t0
         print(f"\n{algorithm}: `wpmec run --slots 1` exit {proc.returncode}, {total:.2f} s in all")
         for log in sorted((Path(tmp) / "runs" / "startup").glob("*.log")):
+            first = True
             for line in log.read_text().splitlines():
                 m = LOG_LINE.match(line)
-                if m:
+                if m and (first or m.group(4).startswith(SLOT0)):
                     print(f"  +{float(m.group(2)) - t0:6.2f} s  {m.group(3)}: {m.group(4)[:80]}")
-                    break
+                    first = False
 
 
 def import_times() -> None:

@@ -73,6 +73,20 @@ class SimulatorParams:
 DYNAMIC_PARAMS = frozenset({"sim.rate", "sim.decision_timeout", "sim.visualization"})
 #: A node that has not reported on /diagnostics for this long is gone (killed): not waited for.
 SILENT_S = 2.5
+#: Start-up: how long the matches seen here must have held before slot 0 when not every node
+#: has announced its own (``_graph_announced``).
+SETTLE_S = 0.5
+
+
+def _is_recorder(node_name: str) -> bool:
+    return node_name == T.RECORDER or node_name.startswith(T.RECORDER + "_")
+
+
+def _same_id(value, run_id: str) -> bool:
+    """A run id as health_from_status parsed it (a 16-hex-digit id of decimal digits only
+    comes back as an int) equals ``run_id``."""
+    return value == run_id or (isinstance(value, int) and run_id.isdigit()
+                               and value == int(run_id))
 
 
 class SimulatorNode(WpmecNode):
@@ -104,9 +118,11 @@ class SimulatorNode(WpmecNode):
         self.path_pubs: list[CountingPublisher] = []
         if self.params.visualization:
             self._start_visualization()
+        self._decision_subs = []
         for name, cb in ((T.DEVICE_DECISION, self._on_devices), (T.UAV_DECISION, self._on_uavs)):
             t = T.topic(name)
-            self.create_subscription(t.msg_class, t.name, cb, t.subscriber_qos)
+            self._decision_subs.append(
+                self.create_subscription(t.msg_class, t.name, cb, t.subscriber_qos))
         # every node's health: its latest counters, when they came (monotonic)
         self.nodes: dict[str, tuple[dict, float]] = {}
         t = T.topic(T.DIAGNOSTICS)
@@ -209,9 +225,10 @@ class SimulatorNode(WpmecNode):
         return CheckpointWriter(self.params.checkpoint, self.cfg, self.run_id)
 
     def _wait_for_graph(self):
-        # Wait for the subscribers of the state and for publishers of both decisions, then a
-        # short settle time: a publisher sees a match before its subscriber does, and volatile
-        # messages sent in between are lost.
+        # Wait for the subscribers of the state and for publishers of both decisions, then for
+        # the other side of each match: a publisher sees a match before its subscriber does,
+        # and volatile messages sent in between are lost. The other side is the decision nodes'
+        # announcement (_graph_announced) or, without it, a settle time.
         have = self.state_pub.get_subscription_count()
         deciders = min(self.count_publishers(T.DEVICE_DECISION), self.count_publishers(T.UAV_DECISION))
         waited = time.monotonic() - self._startup_begin
@@ -219,16 +236,39 @@ class SimulatorNode(WpmecNode):
         ready = ready and self._recorders_ready()
         if ready and self._settled is None:
             self._settled = time.monotonic()
+        announced = ready and self._graph_announced()
         if waited < self.params.startup_timeout and (
-                not ready or time.monotonic() - self._settled < 0.5):
+                not ready or (time.monotonic() - self._settled < SETTLE_S and not announced)):
             return
         if have < self.params.expect_nodes:
             self.get_logger().warning(f"starting with {have} of {self.params.expect_nodes} "
                                       "expected state subscribers; missing decisions fall back")
+        else:
+            how = ("every node announced its matches" if announced else
+                   f"matched here for {SETTLE_S} s" if ready else "at the startup_timeout")
+            self.get_logger().info(f"start-up: slot 0 after {waited:.2f} s, {how}")
         self._startup.cancel()
         self.running = True
         if self._pacer is None and not self.done.done():
             self._begin_slot()
+
+    def _graph_announced(self) -> bool:
+        """Every node that takes the state or sends a decision, recorders aside (they take the
+        topics' history), has announced that its matches were complete while it followed this
+        run (``node_common.DecisionNode``), and this node's decision readers have matched every
+        writer discovered. Not for a resumed run: its id is the old simulator's, under which an
+        announcement may have been made before this simulator existed."""
+        if self.resumed:
+            return False
+        names = {i.node_name for i in self.get_subscriptions_info_by_topic(T.STATE)}
+        for topic in (T.DEVICE_DECISION, T.UAV_DECISION):
+            names |= {i.node_name for i in self.get_publishers_info_by_topic(topic)}
+        names = {n for n in names if not _is_recorder(n)}
+        if not names or not all(n in self.nodes and _same_id(
+                self.nodes[n][0].get("matched_run"), self.run_id) for n in names):
+            return False
+        return all(sub.get_publisher_count() >= max(1, self.count_publishers(sub.topic_name))
+                   for sub in self._decision_subs)
 
     def _recorders_ready(self) -> bool:
         """expect_recorders recorders subscribe to every topic of the run (this node's and the
@@ -239,8 +279,7 @@ class SimulatorNode(WpmecNode):
         topics = list(self._counted) + [T.DEVICE_DECISION, T.UAV_DECISION]
         for name in topics:
             infos = self.get_subscriptions_info_by_topic(name)
-            recorders = {i.node_name for i in infos
-                         if i.node_name == T.RECORDER or i.node_name.startswith(T.RECORDER + "_")}
+            recorders = {i.node_name for i in infos if _is_recorder(i.node_name)}
             if len(recorders) < n:
                 return False
             p = self._counted.get(name)
