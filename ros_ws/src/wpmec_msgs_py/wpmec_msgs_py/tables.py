@@ -215,6 +215,34 @@ def _first_bad(arr: np.ndarray) -> str:
     return f'non-finite value {arr[i]} in row {i}'
 
 
+#: Bounds of the memos below: a sender chooses the layouts it sends, so they must not grow
+#: without bound; when full, a memo starts over (a lookup is only a shortcut).
+_MEMO_MAX = 64
+_schemas: dict[np.dtype, tuple[np.dtype, tuple[np.dtype, ...], np.dtype]] = {}
+_layouts: dict[tuple, tuple] = {}
+
+
+def _memo_put(memo: dict, key: Any, value: Any) -> Any:
+    if len(memo) >= _MEMO_MAX:
+        memo.clear()
+    memo[key] = value
+    return value
+
+
+def _schema_info(schema: Any) -> tuple[np.dtype, tuple[np.dtype, ...], np.dtype] | None:
+    """``schema`` checked (``_normalise_schema``) with its columns' little-endian dtypes and
+    the packed dtype of those; memoised by schema, as every message of a topic has one."""
+    if schema is None:
+        return None
+    dt = np.dtype(schema)
+    info = _schemas.get(dt)
+    if info is None:
+        dt = _normalise_schema(dt)
+        dtypes = tuple(dt.fields[name][0].newbyteorder('<') for name in dt.names)
+        info = _memo_put(_schemas, dt, (dt, dtypes, np.dtype(list(zip(dt.names, dtypes)))))
+    return info
+
+
 def _normalise_schema(schema: Any) -> np.dtype | None:
     if schema is None:
         return None
@@ -233,12 +261,20 @@ def as_structured(table: Mapping[str, Any] | np.ndarray, schema: Any = None) -> 
     given, else column order), with each column cast to its encodable dtype. Raises
     ContractError for missing / extra columns, ragged or non-1-D columns, non-finite floats and
     integers that do not fit."""
-    dt_schema = _normalise_schema(schema)
+    info = _schema_info(schema)
+    dt_schema = None if info is None else info[0]
     if isinstance(table, np.ndarray):
         if table.dtype.names is None:
             raise ContractError('table', 'not_structured', 'a table array must be structured')
         if table.ndim != 1:
             raise ContractError('table', 'shape', f'a table must be 1-D, got shape {table.shape}')
+        if info is not None and table.dtype == info[2]:
+            # already the packed schema table (a decoded one): the checks of _cast_column, one
+            # copy instead of one per column
+            for name, dt in zip(dt_schema.names, info[1]):
+                if dt.kind == 'f' and not np.isfinite(table[name]).all():
+                    raise ContractError(name, 'non_finite', _first_bad(table[name]))
+            return table.copy()
         columns = {n: table[n] for n in table.dtype.names}
     elif isinstance(table, Mapping):
         columns = {str(k): np.asarray(v) for k, v in table.items()}
@@ -264,9 +300,12 @@ def as_structured(table: Mapping[str, Any] | np.ndarray, schema: Any = None) -> 
             raise ContractError(name, 'length', f'column has {col.shape[0]} rows, others {n}')
     n = n or 0
 
-    dtypes = [(dt_schema.fields[name][0].newbyteorder('<') if dt_schema is not None
-               else _infer_dtype(name, columns[name])) for name in names]
-    out = np.empty(n, dtype=np.dtype(list(zip(names, dtypes))))
+    if info is not None:
+        dtypes, out_dtype = info[1], info[2]
+    else:
+        dtypes = [_infer_dtype(name, columns[name]) for name in names]
+        out_dtype = np.dtype(list(zip(names, dtypes)))
+    out = np.empty(n, dtype=out_dtype)
     for name, dt in zip(names, dtypes):
         out[name] = _cast_column(name, columns[name], dt)
     return out
@@ -311,7 +350,8 @@ def decode_table(msg: PointCloud2, schema: Any = None, *,
     """Decode a PointCloud2 into a packed structured array (a copy, in schema order when a
     schema is given, else in the message's field order). Validates the layout, the field set and
     datatypes against ``schema`` and that float columns are finite."""
-    dt_schema = _normalise_schema(schema)
+    info = _schema_info(schema)
+    dt_schema = None if info is None else info[0]
     if msg.is_bigendian:
         raise ContractError('is_bigendian', 'big_endian', 'big-endian clouds are not accepted')
     fields = list(msg.fields)
@@ -325,6 +365,43 @@ def decode_table(msg: PointCloud2, schema: Any = None, *,
     if point_step > MAX_POINT_STEP:
         raise ContractError('point_step', 'absurd_size', f'{point_step} bytes (max {MAX_POINT_STEP})')
 
+    key = (dt_schema, point_step, tuple((f.name, f.offset, f.datatype, f.count) for f in fields))
+    layout = _layouts.get(key)
+    if layout is None:
+        layout = _memo_put(_layouts, key, _check_layout(fields, point_step, dt_schema))
+    names, out_names, out_dtype, wire_dtype, float_names = layout
+
+    if row_step != width * point_step:
+        raise ContractError('row_step', 'mismatch',
+                            f'row_step {row_step} != width {width} x point_step {point_step}')
+    data = msg.data
+    nbytes = len(data)
+    if nbytes != row_step * height:
+        raise ContractError('data', 'length',
+                            f'{nbytes} bytes != row_step {row_step} x height {height}')
+
+    if rows == 0:
+        out = np.empty(0, dtype=out_dtype)
+    else:
+        view = np.frombuffer(data, dtype=wire_dtype, count=rows)
+        if wire_dtype == out_dtype:
+            out = view.copy()
+        else:
+            out = np.empty(rows, dtype=out_dtype)
+            for n in out_names:
+                out[n] = view[n]
+    if not allow_non_finite:
+        for n in float_names:
+            col = out[n]
+            if not np.isfinite(col).all():
+                raise ContractError(n, 'non_finite', _first_bad(col))
+    return out
+
+
+def _check_layout(fields: list, point_step: int, dt_schema: np.dtype | None) -> tuple:
+    """decode_table's checks of a message's fields against ``point_step`` and the schema, and
+    what it decodes with: (names, out_names, out_dtype, wire_dtype, float column names). A pure
+    function of the field list, point_step and schema, so decode_table memoises it."""
     names, formats, offsets = [], [], []
     for f in fields:
         if f.name in names:
@@ -357,33 +434,9 @@ def decode_table(msg: PointCloud2, schema: Any = None, *,
         out_names = dt_schema.names
     else:
         out_names = tuple(names)
-
-    if row_step != width * point_step:
-        raise ContractError('row_step', 'mismatch',
-                            f'row_step {row_step} != width {width} x point_step {point_step}')
-    data = msg.data
-    nbytes = len(data)
-    if nbytes != row_step * height:
-        raise ContractError('data', 'length',
-                            f'{nbytes} bytes != row_step {row_step} x height {height}')
-
     by_name = dict(zip(names, formats))
     out_dtype = np.dtype([(n, by_name[n]) for n in out_names])
     wire_dtype = np.dtype({'names': names, 'formats': formats, 'offsets': offsets,
                            'itemsize': point_step})
-    if rows == 0:
-        out = np.empty(0, dtype=out_dtype)
-    else:
-        view = np.frombuffer(data, dtype=wire_dtype, count=rows)
-        if wire_dtype == out_dtype:
-            out = view.copy()
-        else:
-            out = np.empty(rows, dtype=out_dtype)
-            for n in out_names:
-                out[n] = view[n]
-    if not allow_non_finite:
-        for n in out_names:
-            col = out[n]
-            if col.dtype.kind == 'f' and not np.isfinite(col).all():
-                raise ContractError(n, 'non_finite', _first_bad(col))
-    return out
+    float_names = tuple(n for n in out_names if by_name[n].kind == 'f')
+    return names, out_names, out_dtype, wire_dtype, float_names
