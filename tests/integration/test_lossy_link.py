@@ -17,9 +17,9 @@ CFG = make_config(overrides=["world.num_devices=15", "world.num_uavs=3"])
 DECISIONS = (T.DEVICE_DECISION, T.UAV_DECISION)
 
 
-def run(start_graph, tmp_path, faults, slots=120):
+def run(start_graph, tmp_path, faults, slots=120, rate=10.0, deadline=0.09):
     # rate 10: 100 ms slots, deadline 90 ms inside the slot
-    g = start_graph(CFG, algorithm="greedy", slots=slots, rate=10.0, decision_timeout=0.09,
+    g = start_graph(CFG, algorithm="greedy", slots=slots, rate=rate, decision_timeout=deadline,
                     visualization=False, faults=faults)
     assert g.wait("simulator", 120) == 0, g.log_tail("simulator")
     g.stop()
@@ -41,7 +41,11 @@ def run(start_graph, tmp_path, faults, slots=120):
 
 
 def test_dropped_decisions_become_counted_misses(start_graph, tmp_path):
-    doc, link = run(start_graph, tmp_path, FaultParams(drop=0.15, seed=7))
+    # 400 ms slots, deadline 350 ms: a round trip of greedy decisions takes a few ms, so on a
+    # busy machine too only a lost decision makes a slot miss (at 90 ms a starved machine
+    # missed slots without any loss: the test measured the machine, not the link)
+    doc, link = run(start_graph, tmp_path, FaultParams(drop=0.15, seed=7), slots=80, rate=2.5,
+                    deadline=0.35)
     per_slot = doc["per_slot"]
     missed = {s["slot"] for s in per_slot if s["missed"]}
     dropped = {slot for _, slot in link["dropped_slots"]}
