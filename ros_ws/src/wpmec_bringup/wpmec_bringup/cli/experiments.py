@@ -47,7 +47,9 @@ def cmd_experiments(args) -> int:
     rows = run_sweeps(base, algorithms, sweeps, seeds, slots, Path(args.cache or out / "cache"),
                       args.workers, bar)
     bar.close()
-    timing = time_per_slot(base, algorithms, sweeps["devices"][1], args.timing_slots)
+    # execution time against M: with the devices sweep only
+    timing = (time_per_slot(base, algorithms, sweeps["devices"][1], args.timing_slots)
+              if "devices" in sweeps else [])
     conv = convergence(algorithms)
     wall = time.perf_counter() - t0
     write_csv(rows, out / "runs.csv")

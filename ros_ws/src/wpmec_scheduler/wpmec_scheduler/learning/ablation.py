@@ -35,7 +35,7 @@ SWITCHES = {
     "speed switches": ("update_every", "train_max_rounds", "validate_batched"),
 }
 PAPER = DistralConfig()
-BASE_NAME = "switch set (committed model)"
+BASE_NAME = "switch set (the base model's own seeds)"
 PAPER_NAME = "paper settings (every switch off)"
 
 
