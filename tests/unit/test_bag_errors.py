@@ -164,3 +164,27 @@ def test_fuzz_only_bag_errors(tmp_path, good_bag):
         with pytest.raises(BagError):
             list(open_bag(b).messages())
     assert outcomes['error'] > 0 and outcomes['ok'] > 0
+
+
+def test_a_damaged_chunk_is_refused_whichever_topics_are_read(tmp_path):
+    from mcap.reader import make_reader
+    bag = tmp_path / 'split'
+    with BagWriter(bag, chunk_size=300, compression='none') as w:
+        w.add_topic('/chatter', 'std_msgs/msg/String', [default_qos_profile()])
+        w.add_topic('/other', 'std_msgs/msg/String', [default_qos_profile()])
+        for i in range(90):   # /chatter, then /other alone, then /chatter: chunks of one topic
+            topic = '/other' if 30 <= i < 60 else '/chatter'
+            w.write(topic, serialize_message(String(data=f'payload {i:04d}' * 4)), 1000 + i)
+    mcap = bag / 'split_0.mcap'
+    with mcap.open('rb') as f:
+        summary = make_reader(f).get_summary()
+    other = next(c.id for c in summary.channels.values() if c.topic == '/other')
+    only_other = [c for c in summary.chunk_indexes if set(c.message_index_offsets) == {other}]
+    assert only_other, 'the writer put /other into chunks of its own'
+    data = bytearray(mcap.read_bytes())
+    c = only_other[len(only_other) // 2]
+    data[c.chunk_start_offset + c.chunk_length // 2] ^= 0xFF
+    mcap.write_bytes(bytes(data))
+    # reading /chatter alone never needs that chunk: it is checked all the same
+    with pytest.raises(BagError, match='damaged'):
+        list(open_bag(bag).messages(topics=['/chatter']))

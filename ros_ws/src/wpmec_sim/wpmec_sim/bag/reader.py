@@ -306,9 +306,9 @@ class Bag:
                         continue
                     if end_ns is not None and ci.message_start_time >= end_ns:
                         continue
-                    if ci.message_index_offsets and not (set(ci.message_index_offsets)
-                                                         & set(channels)):
-                        continue
+                    # A chunk without a wanted channel is read (and its CRC checked) all the
+                    # same: a damaged bag is refused whichever topics a command reads, not only
+                    # when the damage lies in a chunk of those topics.
                     # kind 0: a chunk sorts before messages of the same time.
                     heap.append((ci.message_start_time, 0, fi, ci.chunk_start_offset, 0, ci))
             heapq.heapify(heap)
