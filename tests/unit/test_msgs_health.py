@@ -29,6 +29,16 @@ def test_counters_round_trip_through_a_diagnostic_array():
     assert isinstance(wire(health_array(clean)), DiagnosticArray)
 
 
+def test_run_ids_come_back_as_text_whatever_their_digits():
+    # 16 hex digits can be all decimal digits, or digits around one 'e' (a float's syntax)
+    for rid in ("1234567890123456", "12e4567890123456", "5fae661247bff71c"):
+        counters = {"published": {}, "dropped": {}, "run_id": rid, "ended_run": rid,
+                    "matched_run": rid, "restarts": 2}
+        back = health_from_status(wire(health_array(health_to_status("p", counters, "x"))
+                                       ).status[0])
+        assert back == {"message": "x", **counters}, back
+
+
 def test_run_announcements():
     run = RunInfo(run_id="00ff00ff00ff00ff", seed=5, slots=300)
     assert run_from_msg(wire(run_to_msg(run))) == run and not run.ended

@@ -13,7 +13,9 @@ string) hold its counters, one key each:
 * ``deadline_misses``, ``fallbacks``, ``restarts``, ``latency_s.mean``, ``latency_s.max``,
   ``latency_s.count`` and node-specific ones (``recorded``, ``relayed:<topic>`` ...);
 * ``run_id``: the run it follows (when it follows one), ``ended_run``: the run whose end it
-  has handled (the simulator waits for this before it writes the summary and exits).
+  has handled (the simulator waits for this before it writes the summary and exits),
+  ``matched_run``: the run for which its start-up matches were complete (decision nodes). These
+  three are run ids and come back as strings (``ID_KEYS``), whatever digits they hold.
 
 ``/wpmec/run`` (``diagnostic_msgs/msg/DiagnosticStatus``, transient_local, keep_last(1)): the
 simulator's world. ``name`` ``'wpmec run'``, ``hardware_id`` the run id (16 hex digits),
@@ -109,6 +111,11 @@ def health_to_status(node: str, counters: Mapping[str, Any], message: str) -> Di
                             name=node, message=message, hardware_id=HARDWARE_ID, values=values)
 
 
+#: keys whose values are run ids: kept as text (an id of decimal digits, or digits around one
+#: 'e', would otherwise come back as a number)
+ID_KEYS = frozenset({'run_id', 'ended_run', 'matched_run'})
+
+
 def _parse(text: str) -> Any:
     for kind in (int, float):
         try:
@@ -123,7 +130,8 @@ def health_from_status(status: DiagnosticStatus) -> dict[str, Any]:
     ``message``."""
     out: dict[str, Any] = {'message': status.message, 'published': {}, 'dropped': {}}
     for kv in status.values:
-        key, value = kv.key, _parse(kv.value)
+        key = kv.key
+        value = kv.value if key in ID_KEYS else _parse(kv.value)
         head, sep, rest = key.partition(':')
         if sep and head in ('published', 'relayed'):
             out.setdefault(head, {})[rest] = value

@@ -19,7 +19,8 @@ from wpmec_msgs_py import topics as T
 from wpmec_msgs_py.contract import DeviceDecisionMsg, InputGuard, StateMsg, UavDecisionMsg
 
 from wpmec_sim.config import WpmecConfig, validate
-from wpmec_sim.node_main import CountingPublisher, WpmecNode, run_node  # noqa: F401
+from wpmec_sim.node_main import (CountingPublisher, WpmecNode, readers_matched,  # noqa: F401
+                                  run_node)
 from wpmec_sim.ros_params import declare_dataclass, read_dataclass
 
 from .protocols import Answer, Drop, Publish
@@ -89,8 +90,7 @@ class DecisionNode(WpmecNode):
             return False
         if self.pub.get_subscription_count() < max(1, self.count_subscribers(self.pub.topic_name)):
             return False
-        return all(sub.get_publisher_count() >= max(1, self.count_publishers(sub.topic_name))
-                   for sub in self._inputs)
+        return readers_matched(self, self._inputs)
 
     def _announce(self) -> None:
         run = self.run_info

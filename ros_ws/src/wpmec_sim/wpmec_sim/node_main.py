@@ -272,6 +272,14 @@ class WpmecNode(Node):
         """After the main loop, before the exit report."""
 
 
+def readers_matched(node: Node, subscriptions) -> bool:
+    """Each of ``node``'s subscriptions has matched every publisher that ``node`` has
+    discovered on its topic, and one at least (a publisher sees a match before its subscriber
+    does: this is the subscriber's side)."""
+    return all(sub.get_publisher_count() >= max(1, node.count_publishers(sub.topic_name))
+               for sub in subscriptions)
+
+
 def make_executor():
     """The executor a node spins: rclpy's EventsExecutor, or with ``WPMEC_EXECUTOR=single``
     its Python SingleThreadedExecutor. Both are spun by ``spin_once(timeout_sec=POLL_S)``, so

@@ -41,7 +41,7 @@ from .config import ConfigError, WpmecConfig, param, to_dict, validate
 from .messages import devices_from_msg, metrics_to_msg, state_to_msg, uav_from_msg
 from .metrics import format_summary, summarize
 from .node_main import (POLL_S, CountingPublisher, StopRequest, WpmecNode, make_executor,
-                        run_node)
+                        readers_matched, run_node)
 from .ros_params import declare_dataclass, read_dataclass, watch_parameters
 from .slot_coordinator import SlotCoordinator
 
@@ -80,13 +80,6 @@ SETTLE_S = 0.5
 
 def _is_recorder(node_name: str) -> bool:
     return node_name == T.RECORDER or node_name.startswith(T.RECORDER + "_")
-
-
-def _same_id(value, run_id: str) -> bool:
-    """A run id as health_from_status parsed it (a 16-hex-digit id of decimal digits only
-    comes back as an int) equals ``run_id``."""
-    return value == run_id or (isinstance(value, int) and run_id.isdigit()
-                               and value == int(run_id))
 
 
 class SimulatorNode(WpmecNode):
@@ -264,11 +257,11 @@ class SimulatorNode(WpmecNode):
         for topic in (T.DEVICE_DECISION, T.UAV_DECISION):
             names |= {i.node_name for i in self.get_publishers_info_by_topic(topic)}
         names = {n for n in names if not _is_recorder(n)}
-        if not names or not all(n in self.nodes and _same_id(
-                self.nodes[n][0].get("matched_run"), self.run_id) for n in names):
+        if not names or not all(n in self.nodes and
+                                self.nodes[n][0].get("matched_run") == self.run_id
+                                for n in names):
             return False
-        return all(sub.get_publisher_count() >= max(1, self.count_publishers(sub.topic_name))
-                   for sub in self._decision_subs)
+        return readers_matched(self, self._decision_subs)
 
     def _recorders_ready(self) -> bool:
         """expect_recorders recorders subscribe to every topic of the run (this node's and the
