@@ -82,8 +82,8 @@ class MuralPolicy:
         shown = state.uav_beta.astype(np.float64)
         obs_rows, logp_rows, actions = [], [], np.empty((n, u), dtype=np.int64)
         # encoded once; from one UAV to the next only the others' beta and present flag change
-        obs, order = encode_with_order(state, devices, cfg, self.hp, others_beta=shown,
-                                       undecided=np.arange(u) >= 0)
+        # (show_others writes both before each UAV's forward)
+        obs, order = encode_with_order(state, devices, cfg, self.hp)
         for k in range(u):
             show_others(obs, order, shown, np.arange(u) >= k)
             logp = self._log_policies(obs)
