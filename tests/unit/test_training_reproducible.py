@@ -12,7 +12,7 @@ import pytest
 
 from wpmec_scheduler.algorithms import TRAINABLE, load_model
 from wpmec_scheduler.distral.config import DistralConfig
-from wpmec_scheduler.learning.card import weights_digest
+from wpmec_scheduler.learning.card import cpu_numerics, weights_digest
 from wpmec_scheduler.learning.seeds import seed_dir, seed_model_dirs, selected_seed, train_seeds
 from wpmec_scheduler.learning.train import train
 from wpmec_sim.config import make_config
@@ -30,12 +30,24 @@ def tiny_digests(tmp: Path) -> dict[str, str]:
 
 
 def test_tiny_training_matches_the_committed_digests(tmp_path):
-    want = json.loads(FIXTURE.read_text())
+    """The fixture holds one digest set per machine it was written on (the last bits of a float
+    depend on the CPU's SIMD kernels: AVX2 and AVX-512 machines train different weights from the
+    first differently rounded operation on); the run must equal one of them. A code change that
+    alters training matches none."""
+    machines = json.loads(FIXTURE.read_text())["machines"]
     got = tiny_digests(tmp_path)
-    assert got == want["digests"], (
-        "training learns something else than the committed fixture: if the change is meant, "
+    assert any(got == m["digests"] for m in machines), (
+        f"training learns something else than the committed fixture (this machine: "
+        f"{cpu_numerics()}; fixture: {[m['cpu'] for m in machines]}): if the change is meant, "
         "regenerate it with `.venv/bin/python tests/unit/test_training_reproducible.py --write` "
-        "and retrain the committed models")
+        "(on each kind of machine) and retrain the committed models")
+
+
+def test_cpu_numerics_names_the_simd_level():
+    cpu = cpu_numerics()
+    assert set(cpu) == {"model", "torch_capability", "numpy_simd"}
+    assert cpu["torch_capability"] in ("DEFAULT", "AVX2", "AVX512", "ZVECTOR", "VSX", "SVE256",
+                                       "NO AVX")
 
 
 def test_several_seeds_keep_the_stated_one(tmp_path):
@@ -75,6 +87,10 @@ def test_selection_rule_ties_go_to_the_lowest_seed():
 if __name__ == "__main__" and sys.argv[1:] == ["--write"]:
     import tempfile
     digests = tiny_digests(Path(tempfile.mkdtemp()))
+    here = cpu_numerics()
+    # keep the other machines' sets; this machine's replaces its own
+    kept = [m for m in json.loads(FIXTURE.read_text())["machines"] if m["cpu"] != here]
     FIXTURE.write_text(json.dumps({"config": "tests/unit/test_training_reproducible.py CFG, TINY",
-                                   "digests": digests}, indent=1) + "\n")
-    print(f"wrote {FIXTURE}: {digests}")
+                                   "machines": kept + [{"cpu": here, "digests": digests}]},
+                                  indent=1) + "\n")
+    print(f"wrote {FIXTURE}: {here}: {digests}")

@@ -85,7 +85,7 @@ def versions() -> dict:
     import matplotlib
     out = {"python": platform.python_version(), "torch": torch.__version__,
            "numpy": np.__version__, "matplotlib": matplotlib.__version__,
-           "platform": platform.platform()}
+           "platform": platform.platform(), "cpu": cpu_numerics()}
     here = Path(__file__).resolve().parents[3]   # ros_ws/src: the four packages
     try:
         out["git_commit"] = _git(["rev-parse", "HEAD"], here) or None
@@ -94,6 +94,29 @@ def versions() -> dict:
     except (OSError, subprocess.SubprocessError):
         out["git_commit"], out["git_dirty"] = None, None
     return out
+
+
+def cpu_numerics() -> dict:
+    """What of the CPU decides the last bits of a float: its model and the SIMD level torch and
+    numpy dispatch to. Training is bit for bit repeatable on one such machine; across them
+    (AVX2 vs AVX-512 kernels, MKL's paths per vendor) the weights can differ from the first
+    differently rounded operation on, so a card says which machine its digest is from."""
+    model = platform.processor() or ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__ as features
+    except ImportError:     # numpy < 2
+        from numpy.core._multiarray_umath import __cpu_features__ as features
+    simd = [f for f in ("AVX512_SPR", "AVX512_ICL", "AVX512_SKX", "AVX512F", "AVX2", "SSE42",
+                        "ASIMD") if features.get(f)]
+    return {"model": model, "torch_capability": torch.backends.cpu.get_cpu_capability(),
+            "numpy_simd": simd[0] if simd else "baseline"}
 
 
 def _git(args: list[str], cwd: Path) -> str:
