@@ -146,6 +146,9 @@ class DqnLearner:
         self.opts = [torch.optim.Adam(g.parameters(), lr=hp.lr) for g in groups]
         self.steps = 0
 
+    def optimizers(self) -> list[torch.optim.Optimizer]:
+        return self.opts
+
     def q_loss(self, obs, act, rew, next_obs) -> torch.Tensor:
         """Squared TD error, mean over the batch, summed over UAVs (MURAL's loss (30) form)."""
         q_sa = self.agent.q_values(obs).gather(-1, act.unsqueeze(-1)).squeeze(-1)  # (B, U)

@@ -77,6 +77,9 @@ class DistralLearner:
         self.pi0_opt = torch.optim.Adam(agent.pi0.parameters(), lr=hp.lr, foreach=True)
         self.steps = 0
 
+    def optimizers(self) -> list[torch.optim.Optimizer]:
+        return [self.q_opt, self.pi0_opt]
+
     def q_loss(self, obs, act, rew, next_obs) -> torch.Tensor:
         """Loss (30) summed over UAVs: batch (B, U, D), (B, U), (B, U), (B, U, D)."""
         a, hp = self.agent, self.hp

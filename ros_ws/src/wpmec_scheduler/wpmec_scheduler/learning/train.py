@@ -125,6 +125,27 @@ def policy_entropies(agent, observations: list[np.ndarray]) -> tuple[np.ndarray,
     return per_uav, float(-(log_pi0.exp() * log_pi0).sum(-1).mean())
 
 
+def scheduled_lr(hp: DistralConfig, batched_slot: int, total_slots: int) -> float:
+    """The learning rate of the updates at batched slot ``batched_slot`` (1-based) of
+    ``total_slots``: ``hp.lr`` (constant, Table II), or with ``lr_schedule=linear`` a straight
+    line from ``hp.lr`` at the first update to ``lr_final x lr`` at the last slot. Why: with a
+    constant rate the Q estimates keep the noise of the last few batches, and the moves of the
+    serving UAV differ by about 1 % of a slot's reward, under that noise; a decaying rate
+    averages it out (stochastic approximation's usual condition)."""
+    if hp.lr_schedule == "constant":
+        return hp.lr
+    start = min(hp.learning_starts // hp.num_envs, total_slots)   # about the first update
+    span = max(total_slots - start, 1)
+    done = min(max(batched_slot - start, 0) / span, 1.0)
+    return hp.lr * (1.0 - (1.0 - hp.lr_final) * done)
+
+
+def set_learning_rate(learner, lr: float) -> None:
+    for opt in learner.optimizers():
+        for group in opt.param_groups:
+            group["lr"] = lr
+
+
 def first_round_observation(env: WpmecEnv, scheduler, hp: DistralConfig) -> np.ndarray:
     """s' as the next slot's round 1 sees it (tau against the loiter decision, alternation.py)."""
     devices = DeviceSchedulerRole(env.config, scheduler).start_slot(env.state)
@@ -182,7 +203,7 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
     # Algorithm 1 alternates as execution does (the scenario's I_max) unless train_max_rounds
     decide_cfg = (cfg.replace(scheduling__max_rounds=hp.train_max_rounds)
                   if hp.train_max_rounds else cfg)
-    batched_slots = 0
+    batched_slots, total_slots = 0, iterations * hp.slots
     try:
         for it in range(iterations):
             first = it * n_envs
@@ -215,6 +236,7 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
                 if buffer.size >= hp.learning_starts and batched_slots % hp.update_every == 0:
                     if t_learn is None:
                         t_learn, steps_at_learn = time.perf_counter(), learner.steps
+                    set_learning_rate(learner, scheduled_lr(hp, batched_slots, total_slots))
                     for _ in range(hp.updates_per_slot):
                         losses.append(learner.update(to_tensors(buffer.sample(rng, hp.batch_size)),
                                                      to_tensors(buffer.sample(rng, hp.batch_size))))
