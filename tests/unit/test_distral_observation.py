@@ -129,3 +129,34 @@ def test_others_sorted_by_distance_and_too_many_uavs_refused():
     with pytest.raises(ValueError, match="max_uavs"):
         encode(env.state, fallback_device_schedule(env.state, None, cfg), cfg,
                DistralConfig(max_uavs=3))
+
+
+def test_service_features_by_hand():
+    """The switch appends own q, the 16 moves' relative gains and the others' relative gains."""
+    from wpmec_scheduler.distral.observation import SERVICE_GAIN_SCALE
+    cfg = make_config({"world": {"num_devices": 3, "num_uavs": 2}})
+    state = hand_state(cfg)
+    dev = DeviceDecision(alpha=np.array([[1, 1, 0]], np.int8), tau=np.array([0.3]))
+    hp = DistralConfig(service_features=True)
+    obs = encode(state, dev, cfg, hp)
+    assert obs.shape == (1, 2, observation_size(HP) + 17 + hp.max_uavs - 1)
+    # the rest of the vector is the observation without the switch
+    np.testing.assert_array_equal(obs[..., :observation_size(HP)], encode(state, dev, cfg, HP))
+    ch, h2 = cfg.channel, cfg.world.uav_altitude ** 2
+    snr0 = cfg.device.tx_power * ch.reference_gain / ch.noise_power
+
+    def q(x, y):   # the loop reference: mean relative uplink rate from (x, y)
+        rates = [math.log2(1 + snr0 / ((dx - x) ** 2 + (dy - y) ** 2 + h2))
+                 for dx, dy in state.device_xy[0]]
+        return sum(rates) / len(rates) / math.log2(1 + snr0 / h2)
+
+    tail = obs[0, 0, observation_size(HP):]
+    q0 = q(500.0, 500.0)
+    assert tail[0] == pytest.approx(q0, rel=1e-6)
+    for j in range(1, 17):
+        x, y = np.clip(np.array([500.0, 500.0]) + MOVE_OFFSETS[j], 0, 1000)
+        assert tail[j] == pytest.approx(SERVICE_GAIN_SCALE * (q(x, y) / q0 - 1), abs=1e-5)
+    assert tail[17] == pytest.approx(SERVICE_GAIN_SCALE * (q(600.0, 500.0) / q0 - 1), abs=1e-5)
+    assert not tail[18:].any()                                  # padding of the absent UAVs
+    # UAV 1 sees UAV 0 as better placed (nearer the devices): a positive gain
+    assert obs[0, 1, observation_size(HP) + 17] > 0 > tail[17]

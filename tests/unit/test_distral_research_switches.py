@@ -152,3 +152,81 @@ def test_show_others_writes_what_encode_writes():
         show_others(obs, order, shown, undecided)
         assert np.array_equal(obs, encode(state, devices, cfg, hp, others_beta=shown,
                                           undecided=undecided))
+
+
+def test_linear_lr_schedule_runs_from_lr_to_lr_final_and_constant_stays():
+    from wpmec_scheduler.learning.train import scheduled_lr
+    hp = DistralConfig(lr=1e-3, learning_starts=2000, num_envs=8, lr_schedule="linear",
+                       lr_final=0.1)
+    total = 8000                                   # 640 episodes x 100 slots / 8 environments
+    start = 2000 // 8                              # the first update's batched slot
+    assert scheduled_lr(hp, start, total) == 1e-3
+    assert np.isclose(scheduled_lr(hp, (start + total) // 2, total), 1e-3 * 0.55)
+    assert np.isclose(scheduled_lr(hp, total, total), 1e-4)
+    rates = [scheduled_lr(hp, t, total) for t in range(start, total + 1, 97)]
+    assert all(a >= b for a, b in zip(rates, rates[1:]))
+    flat = dataclasses.replace(hp, lr_schedule="constant")
+    assert {scheduled_lr(flat, t, total) for t in (1, start, total)} == {1e-3}
+
+
+def test_tiny_run_sets_the_scheduled_rate_on_every_optimizer():
+    import tempfile
+    from wpmec_scheduler.learning import train as train_mod
+    cfg = make_config({"world": {"num_devices": 6, "num_uavs": 2, "num_aps": 2}})
+    hp = DistralConfig(hidden=16, layers=1, episodes=4, num_envs=2, slots=10, learning_starts=8,
+                       batch_size=8, buffer_size=200, eval_seeds=1, validate_every=0,
+                       lr_schedule="linear", lr_final=0.0)
+    seen = []
+    real = train_mod.set_learning_rate
+
+    def spy(learner, lr):
+        real(learner, lr)
+        seen.append([g["lr"] for o in learner.optimizers() for g in o.param_groups])
+    train_mod.set_learning_rate = spy
+    try:
+        with tempfile.TemporaryDirectory() as d:
+            train_mod.train(cfg, hp, d, progress=False, evaluate_after=False, log=lambda m: None)
+    finally:
+        train_mod.set_learning_rate = real
+    assert len(seen) == 17 and all(len(set(r)) == 1 and len(r) == 2 for r in seen)
+    assert seen[0][0] == hp.lr and seen[-1][0] == 0.0
+
+
+def test_service_order_lets_the_best_placed_uav_decide_first():
+    from wpmec_scheduler.distral.observation import service_quality
+    from wpmec_scheduler.distral.policy import decision_turns
+    from wpmec_sim.env import loiter_decision
+    cfg = WpmecConfig()
+    hp = DistralConfig(others_beta="sequential", decision_order="service")
+    state, _, _, sched = _slot(cfg, [[0, 0, 0, 0]] * 2)
+    q = service_quality(state.device_xy, state.uav_xy, cfg)
+    turns = decision_turns(state, cfg, hp)
+    for n in range(2):
+        assert list(turns[n]) == sorted(range(4), key=lambda j: -q[n, j])
+    assert not np.array_equal(turns[0], np.arange(4)) or not np.array_equal(turns[1], np.arange(4))
+    torch.manual_seed(0)
+    policy = MuralPolicy(make_agent(4, hp), hp, mode="greedy")
+    devices = sched(state, plan_slot(state, loiter_decision(state), cfg), cfg)
+    decision = policy.act(state, devices, cfg, 1)
+    beta = decision.beta.astype(float)
+    for n in range(2):
+        for k, who in enumerate(turns[n]):
+            before = set(turns[n][:k].tolist())
+            shown = np.array([beta[n, j] if j in before else state.uav_beta[n, j]
+                              for j in range(4)])[None]
+            undecided = np.array([[j not in before for j in range(4)]])
+            obs = encode(_row(state, n), _row(devices, n), cfg, hp, others_beta=shown,
+                         undecided=undecided[0])
+            assert np.array_equal(policy.last_obs[n, who], obs[0, who])
+    # the order is a switch of the sequential decisions only
+    import pytest
+    from wpmec_sim.config import ConfigError, validate
+    with pytest.raises(ConfigError, match="decision_order"):
+        validate(DistralConfig(decision_order="service"))
+
+
+def _row(batch, n):
+    """Environment n of a batched state or device decision, as a batch of one."""
+    return dataclasses.replace(batch, **{f.name: getattr(batch, f.name)[n:n + 1]
+                                         for f in dataclasses.fields(batch)
+                                         if isinstance(getattr(batch, f.name), np.ndarray)})

@@ -46,8 +46,23 @@ class DistralConfig:
                              "< u, present flag 1, and last slot's beta of the rest, present "
                              "flag 0.5); not in the paper",
                              choices=("last_slot", "round", "sequential"))
+    decision_order: str = param("index", "with others_beta=sequential, the order in which the "
+                                "UAVs decide inside a round: index (0, 1, ...) or service (the "
+                                "best placed first: highest mean uplink rate from its position, "
+                                "observation.service_quality); not in the paper",
+                                choices=("index", "service"))
+    service_features: bool = param(False, "append each UAV's service quality (the devices' "
+                                   "mean uplink rate, as a fraction of the rate at zero "
+                                   "distance) at each of its 17 move destinations, and the "
+                                   "others' at their positions (observation.py); not in the "
+                                   "paper")
     # -- learning ---------------------------------------------------------------------------
     lr: float = param(1e-3, "Adam learning rate (Q networks and pi0)", gt=0, le=1)
+    lr_schedule: str = param("constant", "learning rate over training: constant (Table II) or "
+                             "linear (from lr at the first update down to lr_final x lr at the "
+                             "last; not in the paper)", choices=("constant", "linear"))
+    lr_final: float = param(0.0, "with lr_schedule=linear: the last update's rate as a fraction "
+                            "of lr", ge=0, le=1)
     batch_size: int = param(128, "transitions per gradient step", ge=1, le=65536)
     buffer_size: int = param(20000, "replay capacity in joint transitions (slots x envs)",
                              ge=1, le=10_000_000)
@@ -111,6 +126,9 @@ class DistralConfig:
         if self.start_energy_min > self.start_energy_max:
             raise ConfigError(f"{prefix}start_energy_min = {self.start_energy_min!r}: must not "
                               f"exceed {prefix}start_energy_max = {self.start_energy_max!r}")
+        if self.decision_order != "index" and self.others_beta != "sequential":
+            raise ConfigError(f"{prefix}decision_order = {self.decision_order!r}: needs "
+                              f"{prefix}others_beta = 'sequential' (got {self.others_beta!r})")
         if self.batch_size > self.buffer_size:
             raise ConfigError(f"{prefix}batch_size = {self.batch_size!r}: must not exceed "
                               f"{prefix}buffer_size = {self.buffer_size!r}")

@@ -16,6 +16,25 @@ For UAV u in environment n, one float32 vector of ``observation_size(hp)`` entri
    of the action table (east, north-east, ...), 3 channels per cell: the fraction of all devices
    in the cell, their mean energy / E_m_max and their fraction of type-1 devices (0 when empty).
 
+With ``service_features`` (a switch, not in the paper) two blocks follow the grid:
+
+5. own service quality q (17): q at its position, the mean over the devices of the uplink rate
+   log2(1 + P_m h / delta^2) with h of (2) from there, divided by the rate at zero horizontal
+   distance (so in (0, 1]); then for moves 1-16 of the action table (destinations clamped to the
+   area as waypoints are) the relative gain SERVICE_GAIN_SCALE (q_move / q - 1);
+6. each other UAV's relative gain SERVICE_GAIN_SCALE (q_j / q - 1) at its position, in the
+   others' order, zeros after the last.
+
+The gains are relative and scaled because they are small: a 25 m move changes q by 1-3 %, the
+UAVs' positions differ by a few per cent more, and those differences decide the slot.
+
+Why: a device offloads to the serving UAV with the best channel, and with one server (what the
+strong policies converge to) the slot's bits follow that server's position on a log scale. The
+grid shows each UAV its own neighbourhood only, so "am I better placed to serve than the others"
+and "which move brings me closer to the devices that matter" are comparisons across positions
+that an MLP must otherwise learn from cell counts and relative coordinates. These are geometry
+alone (no tau, no energies, no accounting): what a UAV could compute from the state it observes.
+
 Why this grid rather than an absolute 8 x 8 one: it is translation-invariant, so UAVs at
 different places see the same picture of the same neighbourhood and the shared pi0 can really be
 shared; its sectors line up with the move actions, so "devices to the north-east" and "fly
@@ -35,6 +54,7 @@ import numpy as np
 from wpmec_sim.config import WpmecConfig
 from wpmec_sim.physics import DeviceDecision, ObservedState
 
+from ..actions import MOVE_OFFSETS, NUM_MOVES
 from .config import DistralConfig
 
 SECTORS = 8
@@ -42,12 +62,26 @@ OWN_FEATURES = 7
 GLOBAL_FEATURES = 3
 OTHER_FEATURES = 5
 CELL_CHANNELS = 3
+SERVICE_GAIN_SCALE = 20.0   # relative gains of about 1-7 % read as 0.2-1.4
 
 
 def observation_size(hp: DistralConfig) -> int:
     """Length of one UAV's observation vector."""
+    service = (NUM_MOVES + hp.max_uavs - 1) if hp.service_features else 0
     return (OWN_FEATURES + GLOBAL_FEATURES + OTHER_FEATURES * (hp.max_uavs - 1)
-            + CELL_CHANNELS * hp.rings * SECTORS)
+            + CELL_CHANNELS * hp.rings * SECTORS + service)
+
+
+def service_quality(device_xy: np.ndarray, points: np.ndarray, cfg: WpmecConfig) -> np.ndarray:
+    """Mean over the devices of the uplink rate from each point, as a fraction of the rate at
+    zero horizontal distance: ``device_xy`` (N, M, 2), ``points`` (N, ..., 2) -> (N, ...)."""
+    ch, h2 = cfg.channel, cfg.world.uav_altitude ** 2
+    snr0 = cfg.device.tx_power * ch.reference_gain / ch.noise_power
+    lead = points.shape[1:-1]
+    p = points.reshape(points.shape[0], -1, 1, 2)                          # (N, K, 1, 2)
+    d = device_xy[:, None, :, :] - p                                        # (N, K, M, 2)
+    rate = np.log2(1.0 + snr0 / (d[..., 0] ** 2 + d[..., 1] ** 2 + h2))
+    return (rate.mean(axis=-1) / np.log2(1.0 + snr0 / h2)).reshape((points.shape[0],) + lead)
 
 
 def ring_edges(hp: DistralConfig) -> np.ndarray:
@@ -70,16 +104,16 @@ def show_others(obs: np.ndarray, order: np.ndarray, others_beta: np.ndarray,
                 undecided: np.ndarray) -> None:
     """Rewrite, in place, the beta and present columns of the others' block of ``obs`` (from
     ``encode_with_order``, whose ``order`` it takes) as ``encode`` would write them for
-    ``others_beta`` and ``undecided``: the same floats, without recomputing the rest (the
+    ``others_beta`` and ``undecided`` ((U,) or, one row per environment, (N, U)): the same floats, without recomputing the rest (the
     sequential decisions change only these columns from one UAV to the next)."""
     n, u = others_beta.shape
     if u < 2:
         return
     cols = OWN_FEATURES + GLOBAL_FEATURES + OTHER_FEATURES * np.arange(u - 1)
     shown = np.broadcast_to(np.asarray(others_beta, dtype=np.float64)[:, None, :], (n, u, u))
-    flag = np.where(np.asarray(undecided, dtype=bool), 0.5, 1.0)
+    flag = np.broadcast_to(np.where(np.asarray(undecided, dtype=bool), 0.5, 1.0), (n, u))
     obs[..., cols + 3] = np.take_along_axis(shown, order, axis=-1)
-    obs[..., cols + 4] = np.take_along_axis(np.broadcast_to(flag[None, None, :], (n, u, u)),
+    obs[..., cols + 4] = np.take_along_axis(np.broadcast_to(flag[:, None, :], (n, u, u)),
                                             order, axis=-1)
 
 
@@ -151,4 +185,13 @@ def encode_with_order(state: ObservedState, devices: DeviceDecision, cfg: WpmecC
     safe = np.maximum(count, 1)
     grid = np.stack([count / m, e_sum / safe, a_sum / safe], axis=-1).reshape(n, u, -1)
 
-    return np.concatenate([own, glob, others, grid], axis=-1).astype(np.float32), order
+    blocks = [own, glob, others, grid]
+    if hp.service_features:
+        side_xy = np.array([side, side])
+        dest = np.clip(uav_xy[:, :, None, :] + MOVE_OFFSETS[None, None], 0.0, side_xy)
+        q = service_quality(state.device_xy, dest, cfg)                     # (N, U, 17)
+        q_own = q[..., :1]
+        gain = lambda x: SERVICE_GAIN_SCALE * (x / q_own - 1.0)            # noqa: E731
+        q_others = take(np.broadcast_to(q[:, None, :, 0], (n, u, u)))       # (N, U, U-1)
+        blocks += [q_own, gain(q[..., 1:]), gain(q_others), np.zeros((n, u, hp.max_uavs - u))]
+    return np.concatenate(blocks, axis=-1).astype(np.float32), order

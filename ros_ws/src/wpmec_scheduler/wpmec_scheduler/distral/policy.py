@@ -24,7 +24,7 @@ from wpmec_sim.physics import DeviceDecision, ObservedState, UavDecision
 from ..actions import NUM_ACTIONS, NUM_MOVES, decode_actions
 from .agent import DistralAgent
 from .config import DistralConfig
-from .observation import encode, encode_with_order, show_others
+from .observation import encode, encode_with_order, service_quality, show_others
 
 MODES = ("greedy", "sample")
 
@@ -76,20 +76,39 @@ class MuralPolicy:
             return self.agent.log_policies(torch.from_numpy(obs)).numpy()
 
     def _sequential(self, state, devices, cfg, noise):
-        """UAVs 0, 1, ... decide in turn; UAV k's observation shows the betas just chosen by
-        UAVs < k (present flag 1) and last slot's of the others (flag 0.5)."""
+        """The UAVs decide in turn, in index order or (``decision_order=service``) best placed
+        first; each one's observation shows the betas just chosen by those before it (present
+        flag 1) and last slot's of the others (flag 0.5)."""
         n, u = state.uav_beta.shape
         shown = state.uav_beta.astype(np.float64)
-        obs_rows, logp_rows, actions = [], [], np.empty((n, u), dtype=np.int64)
+        rows = np.arange(n)
+        turn = decision_turns(state, cfg, self.hp)                       # (N, U): who decides k-th
+        decided = np.zeros((n, u), dtype=bool)
+        actions = np.empty((n, u), dtype=np.int64)
         # encoded once; from one UAV to the next only the others' beta and present flag change
         # (show_others writes both before each UAV's forward)
         obs, order = encode_with_order(state, devices, cfg, self.hp)
+        obs_out, logp_out = np.empty_like(obs), np.empty((n, u, NUM_ACTIONS), dtype=np.float32)
         for k in range(u):
-            show_others(obs, order, shown, np.arange(u) >= k)
+            show_others(obs, order, shown, ~decided)
             logp = self._log_policies(obs)
-            a = np.argmax(logp[:, k] + (noise[:, k] if np.ndim(noise) else 0.0), axis=-1)
-            actions[:, k] = a
-            shown[:, k] = a // NUM_MOVES
-            obs_rows.append(obs[:, k].copy())
-            logp_rows.append(logp[:, k])
-        return np.stack(obs_rows, axis=1), np.stack(logp_rows, axis=1), actions
+            who = turn[:, k]
+            a = np.argmax(logp[rows, who] + (noise[rows, who] if np.ndim(noise) else 0.0),
+                          axis=-1)
+            actions[rows, who] = a
+            shown[rows, who] = a // NUM_MOVES
+            decided[rows, who] = True
+            obs_out[rows, who] = obs[rows, who]
+            logp_out[rows, who] = logp[rows, who]
+        return obs_out, logp_out, actions
+
+
+def decision_turns(state: ObservedState, cfg: WpmecConfig, hp: DistralConfig) -> np.ndarray:
+    """(N, U): the UAV that decides k-th in each environment under ``hp.decision_order``: index
+    order, or the UAVs by their service quality at their positions, highest first (ties by index;
+    ``observation.service_quality``)."""
+    n, u = state.uav_beta.shape
+    if hp.decision_order == "service":
+        q = service_quality(state.device_xy, state.uav_xy, cfg)
+        return np.argsort(-q, axis=1, kind="stable")
+    return np.broadcast_to(np.arange(u), (n, u))

@@ -30,8 +30,11 @@ from .seeds import seed_model_dirs, train_seeds
 SWITCHES = {
     "difference reward": ("reward",),
     "mu 25": ("mu",),
-    "sequential decisions": ("others_beta",),
+    "sequential decisions": ("others_beta", "decision_order"),   # the order needs them
+    "service order": ("decision_order",),
+    "service features": ("service_features",),
     "acted s'": ("next_observation",),
+    "lr schedule": ("lr_schedule", "lr_final"),
     "speed switches": ("update_every", "train_max_rounds", "validate_batched"),
 }
 PAPER = DistralConfig()
