@@ -71,7 +71,8 @@ class Probe:
         self.node.create_subscription(t.msg_class, t.name, self._on_metrics, t.qos)
         p = T.uav_path_topic(0)
         self.node.create_subscription(p.msg_class, p.name,
-                                      lambda m: self.paths.append((time.monotonic(), m)), p.qos)
+                                      lambda m, info: self.paths.append((published(info), m)),
+                                      p.qos)
         self.health: dict[str, dict] = {}   # node -> its last counters on /diagnostics
         d = T.DIAGNOSTICS_TOPIC
         self.node.create_subscription(d.msg_class, d.name, self._on_diagnostics, d.qos)
@@ -88,9 +89,9 @@ class Probe:
         for status in msg.status:
             self.health[status.name] = health_from_status(status)
 
-    def _on_metrics(self, msg):
+    def _on_metrics(self, msg, info):
         m = MetricsMsg.from_msg(msg)
-        self.metrics.append((time.monotonic(), m.slot, int(m["missed"])))
+        self.metrics.append((published(info), m.slot, int(m["missed"])))
 
     def until(self, pred, timeout: float) -> bool:
         end = time.monotonic() + timeout
@@ -131,6 +132,13 @@ class Probe:
         rclpy.try_shutdown(context=self.ctx)
 
 
+def published(info: dict) -> float:
+    """When the writer sent the message (its DDS source timestamp, the system clock in s): the
+    pace of the slots as the simulator kept it, not as this probe's executor got round to the
+    callbacks (under load those come in bursts). Compare with ``time.time()``."""
+    return info["source_timestamp"] / 1e9
+
+
 def median_interval(seen) -> float:
     times = [t for t, _, _ in seen]
     return statistics.median(b - a for a, b in zip(times, times[1:]))
@@ -169,13 +177,13 @@ def test_parameters_are_typed_read_only_or_applied_at_once(tmp_path, domain):
             assert not probe.describe("simulator", "sim.rate").read_only
 
             # accepted: sim.rate changes the pace of the slots at once
-            t0 = time.monotonic()
+            t0 = time.time()
             assert probe.until(lambda: len(probe.slots_after(t0)) >= 10, 30)
             fast = median_interval(probe.slots_after(t0))
             r = probe.set("simulator", "sim.rate", 4.0)
             assert r.successful, r.reason
             assert probe.get("simulator", "sim.rate") == 4.0
-            t1 = time.monotonic()
+            t1 = time.time()
             assert probe.until(lambda: len(probe.slots_after(t1)) >= 6, 30)
             slow = median_interval(probe.slots_after(t1)[1:])
             # slot length 1 s: 20 slots/s -> 0.05 s a slot; 4 slots/s -> 0.25 s
@@ -185,13 +193,13 @@ def test_parameters_are_typed_read_only_or_applied_at_once(tmp_path, domain):
             assert probe.paths
             r = probe.set("simulator", "sim.visualization", False)
             assert r.successful, r.reason
-            t2 = time.monotonic()
+            t2 = time.time()
             assert probe.until(lambda: len(probe.slots_after(t2)) >= 4, 30)
             after = [p for p in probe.paths if p[0] > probe.slots_after(t2)[1][0]]
             assert after == []
             r = probe.set("simulator", "sim.visualization", True)
             assert r.successful, r.reason
-            t3 = time.monotonic()
+            t3 = time.time()
             assert probe.until(lambda: any(p[0] > t3 for p in probe.paths), 30)
             assert g.failed() == {}
     finally:
@@ -210,17 +218,17 @@ def test_fault_injector_rates_apply_at_once(tmp_path, domain):
             r = probe.set("fault_injector", "drop", 1.5)
             assert not r.successful and probe.get("fault_injector", "drop") == 0.0
             assert not probe.set("fault_injector", "seed", 3).successful     # read-only
-            t0 = time.monotonic()
+            t0 = time.time()
             assert probe.until(lambda: len(probe.slots_after(t0)) >= 5, 30)
             assert sum(m[2] for m in probe.slots_after(t0)) == 0   # a clean link: no miss
             r = probe.set("fault_injector", "drop", 1.0)           # every decision dropped
             assert r.successful, r.reason
-            t1 = time.monotonic()
+            t1 = time.time()
             assert probe.until(lambda: len(probe.slots_after(t1)) >= 6, 30)
             missed = [m[2] for m in probe.slots_after(t1)[1:]]    # the first may be underway
             assert all(missed), missed
             assert probe.set("fault_injector", "drop", 0.0).successful
-            t2 = time.monotonic()
+            t2 = time.time()
             assert probe.until(lambda: len(probe.slots_after(t2)) >= 6, 30)
             assert not any(m[2] for m in probe.slots_after(t2)[2:])
     finally:
