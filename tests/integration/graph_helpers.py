@@ -38,16 +38,24 @@ class SlotWatcher:
         self.node = rclpy.create_node("slot_watcher", context=self.ctx)
         self.slots, self.missed = 0, 0
         self.seen: list[tuple[float, int, int]] = []
+        self.sent: list[tuple[int, int]] = []    # (the simulator's send time in ns, slot)
         t = T.topic(T.METRICS)
 
-        def on_metrics(msg):
+        def on_metrics(msg, info):
             m = MetricsMsg.from_msg(msg)
             self.slots = m.slot + 1
             self.missed = int(m["deadline_misses"])
             self.seen.append((time.time(), m.slot, int(m["missed"])))
+            self.sent.append((info["source_timestamp"], m.slot))
         self.node.create_subscription(t.msg_class, t.name, on_metrics, t.qos)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
+
+    def slot_at(self, t_ns: int) -> int:
+        """The last slot the simulator had finished at ``t_ns`` (``time.time_ns()``), by the
+        send times of its metrics: what ``slots - 1`` reads only when this watcher's executor
+        keeps up, which under load it does not (it takes the messages in bursts)."""
+        return max((slot for sent, slot in self.sent if sent <= t_ns), default=-1)
 
     def until(self, pred, timeout):
         end = time.monotonic() + timeout

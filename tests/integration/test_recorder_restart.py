@@ -76,14 +76,15 @@ def test_recorder_killed_and_restarted_bag_has_every_slot(start_graph, tmp_path,
                                                                g.log_tail("simulator"))
         killed_at = time.time_ns()
         g.kill("recorder")                                  # SIGKILL: no goodbye
-        kill_slot = watcher.slots - 1
-        assert watcher.until(lambda: watcher.slots > kill_slot + 20, 10)   # 1 s without it
+        assert watcher.until(lambda: watcher.slot_at(killed_at) < watcher.slots - 21, 10)
+        kill_slot = watcher.slot_at(killed_at)              # 1 s without it, by send times
         restarted_at = time.time_ns()
         g.restart("recorder")
-        restart_slot = watcher.slots - 1
+        assert watcher.until(lambda: watcher.slot_at(restarted_at) < watcher.slots - 1, 10)
+        restart_slot = watcher.slot_at(restarted_at)
     finally:
         watcher.close()
-    assert 30 <= kill_slot <= 60, kill_slot
+    assert 30 <= kill_slot <= 100, kill_slot   # the restarted recorder still has slots to record
     assert g.wait("simulator", 60) == 0, g.log_tail("simulator")
     g.kill("recorder", signal.SIGINT)                 # what `wpmec run` does after the simulator
     assert g.procs["recorder"].returncode == 0, g.log_tail("recorder", 40)
