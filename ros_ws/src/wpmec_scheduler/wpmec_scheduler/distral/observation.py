@@ -104,8 +104,9 @@ def show_others(obs: np.ndarray, order: np.ndarray, others_beta: np.ndarray,
                 undecided: np.ndarray) -> None:
     """Rewrite, in place, the beta and present columns of the others' block of ``obs`` (from
     ``encode_with_order``, whose ``order`` it takes) as ``encode`` would write them for
-    ``others_beta`` and ``undecided`` ((U,) or, one row per environment, (N, U)): the same floats, without recomputing the rest (the
-    sequential decisions change only these columns from one UAV to the next)."""
+    ``others_beta`` and ``undecided`` ((U,) or, one row per environment, (N, U)): the same
+    floats, without recomputing the rest (the sequential decisions change only these columns
+    from one UAV to the next)."""
     n, u = others_beta.shape
     if u < 2:
         return
