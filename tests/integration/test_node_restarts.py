@@ -105,7 +105,9 @@ def test_decision_node_killed_then_restarted(start_graph, tmp_path, ros_domain, 
 
 def test_simulator_killed_resumes_from_its_checkpoint(start_graph, tmp_path, ros_domain):
     cfg = make_config(overrides=["world.num_devices=20", "world.seed=3"])
-    slots_total = 300
+    # long enough (about 10 s at rate 0) that the watcher matches /wpmec/metrics while it runs:
+    # two fresh-clone runs here ended a 300-slot run (2 s) before the watcher had matched
+    slots_total = 1500
     bag_dir = tmp_path / "bag"
     watcher = SlotWatcher(ros_domain)
     try:
