@@ -236,7 +236,8 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
                 if buffer.size >= hp.learning_starts and batched_slots % hp.update_every == 0:
                     if t_learn is None:
                         t_learn, steps_at_learn = time.perf_counter(), learner.steps
-                    set_learning_rate(learner, scheduled_lr(hp, batched_slots, total_slots))
+                    if hp.lr_schedule != "constant":   # the optimizers keep hp.lr otherwise
+                        set_learning_rate(learner, scheduled_lr(hp, batched_slots, total_slots))
                     for _ in range(hp.updates_per_slot):
                         losses.append(learner.update(to_tensors(buffer.sample(rng, hp.batch_size)),
                                                      to_tensors(buffer.sample(rng, hp.batch_size))))
