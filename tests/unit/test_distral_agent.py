@@ -122,3 +122,25 @@ def test_learner_moves_targets_only_by_the_rule(tau, every):
             else:
                 torch.testing.assert_close(t, (1 - tau) * tb + tau * s)
         assert all(not p.requires_grad for p in learner.target.parameters())
+
+
+@pytest.mark.parametrize("layers", [1, 2, 3])
+def test_forwards_equal_the_module_chain_bit_for_bit(layers):
+    """QEnsemble and SharedPolicy run their layers without a module call each (issue 17): the
+    same floats, and the same gradients, as calling the nn.Sequential they hold."""
+    torch.manual_seed(layers)
+    hp = DistralConfig(hidden=24, layers=layers)
+    agent = DistralAgent(3, hp)
+    obs = torch.randn(5, 3, observation_size(hp))
+    x = obs.transpose(0, 1)
+    pairs = [(agent.q(x), agent.q.net(x)),
+             (agent.pi0(x), torch.log_softmax(agent.pi0.net(x), dim=-1))]
+    for fast, chain in pairs:
+        assert torch.equal(fast, chain)
+        grads = []
+        for out in (fast, chain):
+            agent.zero_grad()
+            (out * torch.linspace(-1, 1, out.shape[-1])).sum().backward(retain_graph=True)
+            grads.append([p.grad.clone() for p in agent.parameters() if p.grad is not None])
+        assert len(grads[0]) == len(grads[1]) > 0
+        assert all(torch.equal(a, b) for a, b in zip(*grads))

@@ -89,14 +89,16 @@ def make_policy(name: str, cfg: WpmecConfig, model_dir: str | Path | None = None
     s = spec(name)
     if s.policy is not None:
         return s.policy()
-    if model_dir is None:
+    committed = model_dir is None
+    if committed:
         model_dir = default_model_dir(cfg, s.model)
-        if not Path(model_dir).is_dir():
-            train = "wpmec train" + ("" if s.model == "mural" else f" --algorithm {s.model}")
-            raise ModelError(f"{model_dir}: no such model directory: algorithm {name!r} has no "
-                             f"model for U = {cfg.world.num_uavs} (train it with `{train} "
-                             f"--uavs {cfg.world.num_uavs} --out {model_dir}`, or pass a model "
-                             f"directory)")
+    if not Path(model_dir).is_dir():
+        train = "wpmec train" + ("" if s.model == "mural" else f" --algorithm {s.model}")
+        whose = (f": algorithm {name!r} has no model for U = {cfg.world.num_uavs}"
+                 if committed else "")
+        raise ModelError(f"{model_dir}: no such model directory{whose} (train it with `{train} "
+                         f"--uavs {cfg.world.num_uavs} --out {model_dir}`"
+                         + (", or pass a model directory)" if committed else ")"))
     from .distral.policy import MuralPolicy   # torch: only when a learned side runs
     agent, hp, _ = load_model(model_dir, cfg, s.model)
     return MuralPolicy(agent, hp, mode="greedy", name=name)

@@ -21,6 +21,7 @@ import math
 
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 from ..actions import NUM_ACTIONS
 
@@ -54,7 +55,7 @@ class QEnsemble(nn.Module):
         self.num_uavs = num_uavs
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.net(obs)
+        return _forward(self.net, obs, torch.baddbmm)
 
 
 class SharedPolicy(nn.Module):
@@ -70,4 +71,22 @@ class SharedPolicy(nn.Module):
         self.net = nn.Sequential(*blocks)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return torch.log_softmax(self.net(obs), dim=-1)
+        return torch.log_softmax(_forward(self.net, obs, _linear), dim=-1)
+
+
+def _linear(bias: torch.Tensor, x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    return F.linear(x, weight, bias)
+
+
+def _forward(net: nn.Sequential, x: torch.Tensor, affine) -> torch.Tensor:
+    """``net(x)`` for an alternation of affine layers and ReLUs, with the same kernels in the
+    same order (so the same floats, and the same autograd graph) but without a module call per
+    layer: at the policy's batch of one slot the calls, not the arithmetic, were most of the time
+    (about 260 -> 180 us per forward of U = 4 Q networks and pi0, issue 17)."""
+    layers = list(net)
+    for i in range(0, len(layers), 2):
+        layer = layers[i]
+        x = affine(layer.bias, x, layer.weight)
+        if i + 1 < len(layers):
+            x = torch.relu(x)
+    return x

@@ -111,11 +111,10 @@ def show_others(obs: np.ndarray, order: np.ndarray, others_beta: np.ndarray,
     if u < 2:
         return
     cols = OWN_FEATURES + GLOBAL_FEATURES + OTHER_FEATURES * np.arange(u - 1)
-    shown = np.broadcast_to(np.asarray(others_beta, dtype=np.float64)[:, None, :], (n, u, u))
+    rows = np.arange(n)[:, None, None]   # row n of order indexes environment n's UAVs
+    obs[..., cols + 3] = np.asarray(others_beta, dtype=np.float64)[rows, order]
     flag = np.broadcast_to(np.where(np.asarray(undecided, dtype=bool), 0.5, 1.0), (n, u))
-    obs[..., cols + 3] = np.take_along_axis(shown, order, axis=-1)
-    obs[..., cols + 4] = np.take_along_axis(np.broadcast_to(flag[:, None, :], (n, u, u)),
-                                            order, axis=-1)
+    obs[..., cols + 4] = flag[rows, order]
 
 
 def encode_with_order(state: ObservedState, devices: DeviceDecision, cfg: WpmecConfig,
@@ -155,17 +154,19 @@ def encode_with_order(state: ObservedState, devices: DeviceDecision, cfg: WpmecC
     dist = np.hypot(rel[..., 0], rel[..., 1])
     dist = np.where(np.eye(u, dtype=bool)[None], np.inf, dist)              # self last
     order = np.argsort(dist, axis=-1, kind="stable")[..., : u - 1]          # (N, U, U-1)
-    take = lambda a: np.take_along_axis(a, order, axis=-1)                  # noqa: E731
-    e_j = np.broadcast_to(uav_e[:, None, :] / e_max, (n, u, u))
+    env_i = np.arange(n)[:, None, None]
+    uav_i = np.arange(u)[None, :, None]
+    pair = lambda a: a[env_i, uav_i, order]      # (N, U, U) per pair -> the others' order  # noqa: E731
+    per_uav = lambda a: a[env_i, order]          # (N, U) per UAV j -> the others' order  # noqa: E731
     shown = beta if others_beta is None else np.asarray(others_beta, dtype=np.float64)
-    b_j = np.broadcast_to(shown[:, None, :], (n, u, u))
     if undecided is None:
         present = np.ones((n, u, u - 1))
     else:
         flag = np.where(np.asarray(undecided, dtype=bool), 0.5, 1.0)
-        present = take(np.broadcast_to(flag[None, None, :], (n, u, u)))
-    others = np.stack([take(rel[..., 0]) / side, take(rel[..., 1]) / side, take(e_j), take(b_j),
-                       present], axis=-1)                                   # (N, U, U-1, 5)
+        present = np.broadcast_to(flag, (n, u))[env_i, order]
+    others = np.stack([pair(rel[..., 0]) / side, pair(rel[..., 1]) / side,
+                       per_uav(uav_e / e_max), per_uav(shown), present],
+                      axis=-1)                                              # (N, U, U-1, 5)
     pad = np.zeros((n, u, hp.max_uavs - u, OTHER_FEATURES))
     others = np.concatenate([others, pad], axis=2).reshape(n, u, -1)
 
@@ -193,6 +194,6 @@ def encode_with_order(state: ObservedState, devices: DeviceDecision, cfg: WpmecC
         q = service_quality(state.device_xy, dest, cfg)                     # (N, U, 17)
         q_own = q[..., :1]
         gain = lambda x: SERVICE_GAIN_SCALE * (x / q_own - 1.0)            # noqa: E731
-        q_others = take(np.broadcast_to(q[:, None, :, 0], (n, u, u)))       # (N, U, U-1)
+        q_others = per_uav(q[..., 0])                                       # (N, U, U-1)
         blocks += [q_own, gain(q[..., 1:]), gain(q_others), np.zeros((n, u, hp.max_uavs - u))]
     return np.concatenate(blocks, axis=-1).astype(np.float32), order

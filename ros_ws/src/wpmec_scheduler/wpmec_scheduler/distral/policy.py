@@ -72,7 +72,7 @@ class MuralPolicy:
         return decode_actions(actions, state)
 
     def _log_policies(self, obs: np.ndarray) -> np.ndarray:
-        with torch.no_grad():
+        with torch.inference_mode():   # no autograd bookkeeping at all (no_grad keeps some)
             return self.agent.log_policies(torch.from_numpy(obs)).numpy()
 
     def _sequential(self, state, devices, cfg, noise):
