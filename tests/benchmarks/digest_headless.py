@@ -28,6 +28,9 @@ from wpmec_sim.config import make_config  # noqa: E402
 # (UAV policy, device side, M, U, N environments)
 RUNS = [
     ("mural", "mural", 40, 4, 1),
+    ("mural", "mural", 40, 8, 2),
+    ("team", "mural", 40, 4, 1),
+    ("scr", "scr", 40, 4, 1),
     ("greedy", "mural", 40, 4, 1),
     ("lookahead", "mural", 40, 4, 1),
     ("greedy", "mural", 100, 8, 1),
