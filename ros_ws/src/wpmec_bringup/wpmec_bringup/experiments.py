@@ -342,6 +342,22 @@ def targets(agg: dict, sweeps: dict) -> list[str]:
     return head + rows + [""] if rows else []
 
 
+def met_by_point(target_lines: list[str], sweeps: dict, base: WpmecConfig) -> dict:
+    """{point: met} from ``targets``' rows, a point being (sweep, value), or "base" for the base
+    scenario, which every sweep contains."""
+    out = {}
+    for line in target_lines[4:]:
+        if not line.startswith("|"):
+            continue
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        sweep, value = cells[0], cells[1]
+        node = base
+        for part in sweeps[sweep][0].split("."):
+            node = getattr(node, part)
+        out["base" if str(node) == value else (sweep, value)] = cells[-1] == "yes"
+    return out
+
+
 def default_point_table(agg: dict, m: int) -> str:
     """Every algorithm at the base scenario (the devices sweep's point M = ``m``)."""
     algos = [k[2] for k in agg if k[0] == "devices" and k[1] == m]
@@ -361,13 +377,14 @@ def update_readme(readme: Path, out: Path, agg: dict, sweeps: dict, base: WpmecC
     command produced."""
     rel = lambda f: os.path.relpath(out / f, readme.parent)  # noqa: E731
     m = base.world.num_devices
-    met = [line for line in targets(agg, sweeps)[4:] if line.startswith("|")]
-    n_met = sum(line.rstrip(" |").endswith("yes") for line in met)
+    met = met_by_point(targets(agg, sweeps), sweeps, base)
+    n_met = sum(met.values())
     plots = ", ".join(f"[{name}]({rel(f'sweep_{name}.png')})" for name in ("devices", "aps", "uavs"))
     body = (f"M = {m}, U = {base.world.num_uavs}, {base.world.num_aps} APs (mean ± std over "
             f"evaluation seeds; learned: (± std over training seeds, their number)):\n\n"
             f"{default_point_table(agg, m)}\n\n"
-            f"Targets of the learned UAV side met at {n_met} of {len(met)} sweep points. "
+            f"Targets of the learned UAV side met at {n_met} of {len(met)} distinct sweep points "
+            f"(the base scenario, shared by the sweeps, counted once). "
             f"All sweeps, targets, timing and convergence: [{rel('results.md')}]"
             f"({rel('results.md')}); plots: {plots}.")
     replace_block(readme, "results", body, "wpmec experiments --readme")
