@@ -230,3 +230,81 @@ def _row(batch, n):
     return dataclasses.replace(batch, **{f.name: getattr(batch, f.name)[n:n + 1]
                                          for f in dataclasses.fields(batch)
                                          if isinstance(getattr(batch, f.name), np.ndarray)})
+
+
+def test_n_step_transitions_by_hand():
+    """n = 3, gamma = 0.5, one episode of 4 slots in 2 environments: slot t stores
+    r_t + r_(t+1)/2 + r_(t+2)/4 with s' = s_(t+3) and discount 1/8; the last two slots, stored at
+    the episode's end, sum what is left and bootstrap on the final state."""
+    from wpmec_scheduler.distral.replay import ReplayBuffer, TransitionStore
+    n_env, u, d, g = 2, 3, 4, 0.5
+    obs = [np.full((n_env, u, d), t, np.float32) for t in range(4)]
+    rew = [np.full((n_env, u), 2.0 ** t, np.float32) * [[1], [-1]] for t in range(4)]
+    after = {t: np.full((n_env, u, d), 10 + t, np.float32) for t in range(4)}  # s_(t+1)
+    act = np.zeros((n_env, u), np.int64)
+    buf = ReplayBuffer(20, u, d, discounted=True)
+    store = TransitionStore(buf, "first_round", n_step=3, gamma=g)
+    for t in range(4):
+        store.add(obs[t], act, rew[t], lambda t=t: after[t])
+        assert buf.size == (2 if t >= 2 else 0) * (t - 1 if t >= 2 else 1)
+    store.end_episode(lambda: after[3])
+    assert buf.size == 8
+    # rows in pairs (the two environments), oldest slot first
+    assert [buf.obs[2 * k, 0, 0] for k in range(4)] == [0, 1, 2, 3]
+    assert [buf.next_obs[2 * k, 0, 0] for k in range(4)] == [12, 13, 13, 13]
+    np.testing.assert_allclose([buf.rew[2 * k, 0] for k in range(4)],
+                               [1 + 2 * g + 4 * g ** 2, 2 + 4 * g + 8 * g ** 2, 4 + 8 * g, 8])
+    np.testing.assert_allclose(buf.rew[1::2, 0], -buf.rew[0::2, 0])
+    np.testing.assert_allclose([buf.disc[2 * k] for k in range(4)], [g ** 3, g ** 3, g ** 2, g])
+    assert len(buf.sample(np.random.default_rng(0), 5)) == 5
+
+
+def test_n_step_loss_uses_each_transitions_discount():
+    from wpmec_scheduler.baselines.team import make_agent as team_agent, make_learner
+    from wpmec_scheduler.distral.agent import DistralLearner, soft_value
+    hp = DistralConfig(hidden=8, layers=1, gamma=0.9)
+    torch.manual_seed(0)
+    agent = make_agent(2, hp)
+    learner = DistralLearner(agent, hp)
+    from wpmec_scheduler.distral.observation import observation_size
+    b, size = 5, observation_size(hp)
+    obs, nxt = torch.randn(b, 2, size), torch.randn(b, 2, size)
+    act, rew = torch.randint(0, 34, (b, 2)), torch.randn(b, 2)
+    disc = torch.tensor([0.9, 0.81, 0.729, 0.9, 0.5])
+    with torch.no_grad():
+        nx = nxt.transpose(0, 1)
+        v = soft_value(learner.target.q(nx), learner.target.pi0(nx), hp.lam, hp.mu)   # (U, B)
+        q = agent.q(obs.transpose(0, 1)).gather(-1, act.t().unsqueeze(-1)).squeeze(-1)
+        want = ((q - (rew.t() + disc * v)) ** 2).mean(dim=1).sum()
+        assert torch.allclose(learner.q_loss(obs, act, rew, nxt, disc), want)
+        # every discount gamma: the one-step loss
+        assert torch.allclose(learner.q_loss(obs, act, rew, nxt, torch.full((b,), 0.9)),
+                              learner.q_loss(obs, act, rew, nxt))
+        dqn = make_learner(team_agent(2, hp), hp)
+        assert torch.allclose(dqn.q_loss(obs, act, rew, nxt, torch.full((b,), 0.9)),
+                              dqn.q_loss(obs, act, rew, nxt))
+        assert not torch.allclose(dqn.q_loss(obs, act, rew, nxt, disc),
+                                  dqn.q_loss(obs, act, rew, nxt))
+
+
+def test_n_step_needs_first_round_next_observation_and_a_tiny_run_trains():
+    import pytest
+    from wpmec_sim.config import ConfigError, validate
+    with pytest.raises(ConfigError, match="n_step = 3: needs next_observation = 'first_round'"):
+        validate(DistralConfig(n_step=3, next_observation="acted"))
+    with pytest.raises(ConfigError, match="n_step"):
+        validate(DistralConfig(n_step=0))
+    cfg = make_config({"world": {"num_devices": 6, "num_uavs": 2, "num_aps": 2}})
+    hp = DistralConfig(hidden=16, layers=1, episodes=4, num_envs=2, slots=10, learning_starts=8,
+                       batch_size=8, buffer_size=200, eval_seeds=1, eval_slots=5, n_step=3,
+                       validate_every=0)
+    import tempfile
+    for algorithm in ("mural", "team"):
+        with tempfile.TemporaryDirectory() as d:
+            card = train(cfg, hp, d, progress=False, evaluate_after=False, log=lambda m: None,
+                         algorithm=algorithm)
+        # slot t (of 10 an episode) enters at slot t + 2 and the episode's last two at its end:
+        # 8 transitions once 6 slots of the first episode ran (2 each from slot 3 on: slots 3-6),
+        # so updates in slots 6-10 and 11-20 of the 20 batched slots
+        assert card["training"]["grad_steps"] == 15, algorithm
+        assert card["hyperparameters"]["n_step"] == 3

@@ -149,11 +149,13 @@ class DqnLearner:
     def optimizers(self) -> list[torch.optim.Optimizer]:
         return self.opts
 
-    def q_loss(self, obs, act, rew, next_obs) -> torch.Tensor:
-        """Squared TD error, mean over the batch, summed over UAVs (MURAL's loss (30) form)."""
+    def q_loss(self, obs, act, rew, next_obs, disc=None) -> torch.Tensor:
+        """Squared TD error, mean over the batch, summed over UAVs (MURAL's loss (30) form);
+        ``disc`` (B,): the bootstrap discounts of n-step transitions, else gamma."""
         q_sa = self.agent.q_values(obs).gather(-1, act.unsqueeze(-1)).squeeze(-1)  # (B, U)
         with torch.no_grad():
-            y = rew + self.hp.gamma * self.target.q_values(next_obs).max(dim=-1).values
+            discount = self.hp.gamma if disc is None else disc.unsqueeze(-1)
+            y = rew + discount * self.target.q_values(next_obs).max(dim=-1).values
         return ((q_sa - y) ** 2).mean(dim=0).sum()
 
     def update(self, q_batch, _unused_batch=None) -> dict:

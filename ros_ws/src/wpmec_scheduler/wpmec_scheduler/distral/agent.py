@@ -80,14 +80,15 @@ class DistralLearner:
     def optimizers(self) -> list[torch.optim.Optimizer]:
         return [self.q_opt, self.pi0_opt]
 
-    def q_loss(self, obs, act, rew, next_obs) -> torch.Tensor:
-        """Loss (30) summed over UAVs: batch (B, U, D), (B, U), (B, U), (B, U, D)."""
+    def q_loss(self, obs, act, rew, next_obs, disc=None) -> torch.Tensor:
+        """Loss (30) summed over UAVs: batch (B, U, D), (B, U), (B, U), (B, U, D); ``disc`` (B,):
+        each transition's bootstrap discount (n-step targets), else gamma."""
         a, hp = self.agent, self.hp
         x, nx = obs.transpose(0, 1), next_obs.transpose(0, 1)       # (U, B, D)
         q_sa = a.q(x).gather(-1, act.t().unsqueeze(-1)).squeeze(-1)  # (U, B)
         with torch.no_grad():
             v_next = soft_value(self.target.q(nx), self.target.pi0(nx), hp.lam, hp.mu)
-            y = rew.t() + hp.gamma * v_next
+            y = rew.t() + (hp.gamma if disc is None else disc) * v_next
         return ((q_sa - y) ** 2).mean(dim=1).sum()
 
     def pi0_loss(self, obs) -> torch.Tensor:

@@ -82,6 +82,9 @@ class DistralConfig:
                                   "UAV acts on in the next slot; with others_beta=sequential it "
                                   "shows the choices of the UAVs before it, as the one acted on "
                                   "at t does); not in the paper", choices=("first_round", "acted"))
+    n_step: int = param(1, "n-step targets: a stored transition carries the discounted reward of "
+                        "n slots and bootstraps on gamma^n V(s at t + n), fewer at an episode's "
+                        "end (1: the one-step loss (30); not in the paper)", ge=1, le=100)
     # -- credit assignment (not in the paper; credit.py) ------------------------------------
     reward: str = param("shared", "per-UAV reward: shared (19)-(20), the paper's, or difference "
                         "(eta minus eta of the same slot without UAV u's service, credit.py)",
@@ -129,6 +132,10 @@ class DistralConfig:
         if self.decision_order != "index" and self.others_beta != "sequential":
             raise ConfigError(f"{prefix}decision_order = {self.decision_order!r}: needs "
                               f"{prefix}others_beta = 'sequential' (got {self.others_beta!r})")
+        if self.n_step > 1 and self.next_observation != "first_round":
+            raise ConfigError(f"{prefix}n_step = {self.n_step!r}: needs "
+                              f"{prefix}next_observation = 'first_round' (got "
+                              f"{self.next_observation!r})")
         if self.batch_size > self.buffer_size:
             raise ConfigError(f"{prefix}batch_size = {self.batch_size!r}: must not exceed "
                               f"{prefix}buffer_size = {self.buffer_size!r}")

@@ -185,8 +185,9 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
     agent = learned.make_agent(n_uavs, hp)
     learner = learned.make_learner(agent, hp)
     policy = MuralPolicy(agent, hp, mode="sample", name=alg.name)
-    buffer = ReplayBuffer(hp.buffer_size, n_uavs, observation_size(hp))
-    store = TransitionStore(buffer, hp.next_observation)
+    buffer = ReplayBuffer(hp.buffer_size, n_uavs, observation_size(hp),
+                          discounted=hp.n_step > 1)
+    store = TransitionStore(buffer, hp.next_observation, hp.n_step, hp.gamma)
     env = WpmecEnv(training_scenario(cfg, hp), n_envs, device_scheduler=scheduler)
     writer = SummaryWriter(str(out / "tensorboard"))
     bar = _progress(hp.episodes, progress)
