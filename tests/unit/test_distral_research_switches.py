@@ -308,3 +308,40 @@ def test_n_step_needs_first_round_next_observation_and_a_tiny_run_trains():
         # so updates in slots 6-10 and 11-20 of the 20 batched slots
         assert card["training"]["grad_steps"] == 15, algorithm
         assert card["hyperparameters"]["n_step"] == 3
+
+
+def test_scenario_mixture_is_checked_and_a_tiny_run_draws_from_it(monkeypatch):
+    import pytest
+    import wpmec_scheduler.learning.train as train_mod
+    from wpmec_scheduler.distral.config import scenario_list
+    from wpmec_sim.config import ConfigError, validate
+    assert scenario_list("") == () and scenario_list("20, 40,60") == (20, 40, 60)
+    with pytest.raises(ConfigError, match="train_devices = '20,x': expected comma-separated"):
+        validate(DistralConfig(train_devices="20,x"))
+    with pytest.raises(ConfigError, match="train_aps = '0,4': every value must be at least 1"):
+        validate(DistralConfig(train_aps="0,4"))
+    cfg = make_config({"world": {"num_devices": 6, "num_uavs": 2, "num_aps": 2}})
+    with pytest.raises(ConfigError, match="num_aps"):   # out of the scenario's own range
+        train_mod.training_mixture(cfg, DistralConfig(train_aps="2,100000"))
+    hp = DistralConfig(hidden=16, layers=1, episodes=8, num_envs=2, slots=5, learning_starts=8,
+                       batch_size=8, buffer_size=200, eval_seeds=1, eval_slots=5,
+                       reward="difference", validate_every=0, train_devices="6,9",
+                       train_aps="2,3")
+    assert [(c.world.num_devices, c.world.num_aps)
+            for c in train_mod.training_mixture(cfg, hp)] == [(6, 2), (6, 3), (9, 2), (9, 3)]
+    made = []
+    real_env = train_mod.WpmecEnv
+
+    def spy(config, n, **kw):
+        made.append((config.world.num_devices, config.world.num_aps))
+        return real_env(config, n, **kw)
+    monkeypatch.setattr(train_mod, "WpmecEnv", spy)
+    import tempfile
+    with tempfile.TemporaryDirectory() as d:
+        card = train(cfg, hp, d, progress=False, evaluate_after=False, log=lambda m: None)
+    # one environment batch per iteration (4) after the scenario's own, each from the mixture
+    assert len(made) == 5 and made[0] == (6, 2)
+    assert set(made[1:]) <= {(6, 2), (6, 3), (9, 2), (9, 3)} and len(set(made[1:])) > 1
+    assert card["config"]["world"]["num_devices"] == 6   # the model's scenario stays cfg
+    assert card["hyperparameters"]["train_devices"] == "6,9"
+    assert "--train-devices 6,9" in card["command"]

@@ -93,6 +93,11 @@ class DistralConfig:
     episodes: int = param(640, "training episodes in all (num_envs run in lockstep)", ge=1,
                           le=10_000_000)
     num_envs: int = param(8, "environments stepped in lockstep", ge=1, le=4096)
+    train_devices: str = param("", "M of the training episodes, drawn per iteration from this "
+                               "comma-separated list (e.g. 20,40,60,80,100; empty: the "
+                               "scenario's M); validation and evaluation run the scenario's; "
+                               "not in the paper")
+    train_aps: str = param("", "the same for the number of APs (e.g. 4,5,6,7,8,9)")
     slots: int = param(100, "slots per episode", ge=1, le=100_000)
     start_energy_min: float = param(0.0, "training episodes draw each UAV's initial energy from "
                                     "[start_energy_min, start_energy_max] x E_max", ge=0, le=1)
@@ -132,6 +137,8 @@ class DistralConfig:
         if self.decision_order != "index" and self.others_beta != "sequential":
             raise ConfigError(f"{prefix}decision_order = {self.decision_order!r}: needs "
                               f"{prefix}others_beta = 'sequential' (got {self.others_beta!r})")
+        for name in ("train_devices", "train_aps"):
+            scenario_list(getattr(self, name), prefix + name)
         if self.n_step > 1 and self.next_observation != "first_round":
             raise ConfigError(f"{prefix}n_step = {self.n_step!r}: needs "
                               f"{prefix}next_observation = 'first_round' (got "
@@ -139,3 +146,18 @@ class DistralConfig:
         if self.batch_size > self.buffer_size:
             raise ConfigError(f"{prefix}batch_size = {self.batch_size!r}: must not exceed "
                               f"{prefix}buffer_size = {self.buffer_size!r}")
+
+
+def scenario_list(text: str, path: str = "value") -> tuple[int, ...]:
+    """The integers of a comma-separated list such as ``train_devices`` (empty: ()); a
+    ConfigError naming ``path`` otherwise. Their range is the scenario's (checked in training)."""
+    if not text.strip():
+        return ()
+    try:
+        values = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise ConfigError(f"{path} = {text!r}: expected comma-separated integers, e.g. "
+                          f"20,40,60") from None
+    if any(v < 1 for v in values):
+        raise ConfigError(f"{path} = {text!r}: every value must be at least 1")
+    return values

@@ -52,7 +52,7 @@ from ..algorithms import AlgorithmSpec, spec
 from ..alternation import DeviceSchedulerRole, decide_slot
 from ..device_side import make_device_scheduler
 from ..distral.agent import to_tensors
-from ..distral.config import DistralConfig
+from ..distral.config import DistralConfig, scenario_list
 from ..distral.model_io import save_model
 from ..distral.observation import encode, observation_size
 from ..distral.policy import MuralPolicy
@@ -87,6 +87,20 @@ def training_scenario(cfg: WpmecConfig, hp: DistralConfig) -> WpmecConfig:
     """
     return cfg.replace(uav__initial_energy_min=hp.start_energy_min,
                        uav__initial_energy_max=hp.start_energy_max)
+
+
+def training_mixture(cfg: WpmecConfig, hp: DistralConfig) -> list[WpmecConfig]:
+    """The scenarios the training iterations draw from (``train_devices`` x ``train_aps``,
+    each checked as a scenario); [cfg] without them."""
+    devices = scenario_list(hp.train_devices, "train_devices") or (cfg.world.num_devices,)
+    aps = scenario_list(hp.train_aps, "train_aps") or (cfg.world.num_aps,)
+    out = []
+    for m in devices:
+        for n_ap in aps:
+            c = cfg.replace(world__num_devices=m, world__num_aps=n_ap)
+            validate(c)
+            out.append(c)
+    return out
 
 
 def validate_greedy(cfg, agent, hp, scheduler, validation_reward) -> dict:
@@ -188,6 +202,9 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
     buffer = ReplayBuffer(hp.buffer_size, n_uavs, observation_size(hp),
                           discounted=hp.n_step > 1)
     store = TransitionStore(buffer, hp.next_observation, hp.n_step, hp.gamma)
+    mixture = training_mixture(cfg, hp)
+    # its own stream, so that the default (one scenario) draws exactly what it drew before
+    mixture_rng = np.random.default_rng([seed, len(mixture)]) if len(mixture) > 1 else None
     env = WpmecEnv(training_scenario(cfg, hp), n_envs, device_scheduler=scheduler)
     writer = SummaryWriter(str(out / "tensorboard"))
     bar = _progress(hp.episodes, progress)
@@ -209,6 +226,13 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
         for it in range(iterations):
             first = it * n_envs
             seeds = training_seeds(seed, first, n_envs)
+            episode_cfg = cfg
+            if mixture_rng is not None:   # this iteration's scenario (M, APs) of the mixture
+                episode_cfg = mixture[int(mixture_rng.integers(len(mixture)))]
+                env = WpmecEnv(training_scenario(episode_cfg, hp), n_envs,
+                               device_scheduler=scheduler)
+                decide_cfg = (episode_cfg.replace(scheduling__max_rounds=hp.train_max_rounds)
+                              if hp.train_max_rounds else episode_cfg)
             env.reset(seed=seeds)
             policy.reset(n_envs, seed=int(rng.integers(2 ** 62)))
             ep_reward, ep_eff, ep_viol = np.zeros(n_envs), np.zeros(n_envs), np.zeros(n_envs)
@@ -222,7 +246,8 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
                 store.acted_on(obs)
                 ep_servers += d.uav.beta.sum(axis=1)
                 _, env_rewards, *_ = env.step(d.uav, d.devices)
-                rew = np.asarray(learned.slot_rewards(env, env_rewards, cfg, hp), dtype=np.float64)
+                rew = np.asarray(learned.slot_rewards(env, env_rewards, episode_cfg, hp),
+                                 dtype=np.float64)
                 # store: the joint transition of every environment
                 store.add(obs, act, rew.astype(np.float32),
                           lambda: first_round_observation(env, scheduler, hp))
