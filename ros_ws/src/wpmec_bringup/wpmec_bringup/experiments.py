@@ -152,8 +152,9 @@ def run_sweeps(base: WpmecConfig, algorithms: list[str], sweeps: dict, seeds: in
                     (cache / f"{futs[fut]}.json").write_text(json.dumps(row))
                 if progress:
                     progress.update(1)
-    # Every point gets its row (the shared default point appears in each sweep).
-    return [{**results[keys[p]], **asdict(p)} for p in points]
+    # Every point gets its row (the shared default point appears in each sweep); "run" is the
+    # cache key of the run it took.
+    return [{**results[keys[p]], **asdict(p), "run": keys[p]} for p in points]
 
 
 def time_per_slot(base: WpmecConfig, algorithms: list[str], values: list[int],
@@ -268,8 +269,12 @@ def plot(rows: list[dict], sweeps: dict, timing: list[dict], out: Path) -> list[
 def markdown(rows, sweeps, timing, conv, meta) -> str:
     agg = aggregate(rows)
     algos = list(dict.fromkeys(r["algorithm"] for r in rows))
+    # the runs' own time: a rerun takes most from the cache, so its wall time says little
+    distinct = {r["run"]: r.get("wall_s", 0.0) for r in rows if not r.get("missing")}
     lines = [f"Command: `{meta['command']}`  ", f"Seeds: {meta['seeds']}; {meta['slots']} slots "
-             f"per run; wall time {meta['wall_s']:.0f} s on {meta['cores']} cores.", ""]
+             f"per run; this command's wall time {meta['wall_s']:.0f} s on {meta['cores']} cores "
+             f"(finished runs come from the cache); the runs themselves took "
+             f"{sum(distinct.values()):.0f} s of one core.", ""]
     for metric, title, scale in METRICS:
         for sweep, (key, values) in sweeps.items():
             lines += [f"**{title} vs {key}** (mean ± std over evaluation seeds; learned "
