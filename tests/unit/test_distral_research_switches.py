@@ -345,3 +345,63 @@ def test_scenario_mixture_is_checked_and_a_tiny_run_draws_from_it(monkeypatch):
     assert card["config"]["world"]["num_devices"] == 6   # the model's scenario stays cfg
     assert card["hyperparameters"]["train_devices"] == "6,9"
     assert "--train-devices 6,9" in card["command"]
+
+
+def test_table_guide_picks_the_best_admissible_table_candidate_by_brute_force():
+    from wpmec_scheduler.distral.guide import guide_actions, table_candidates
+    from wpmec_sim.physics import account_slot
+    cfg = WpmecConfig()
+    sched = make_device_scheduler("mural")
+    env = WpmecEnv(cfg, 2, device_scheduler=sched)
+    env.reset(seed=11)
+    for _ in range(3):                                   # a few slots in: batteries differ
+        env.step(decode_actions(np.full((2, 4), NUM_MOVES + 3), env.state))
+    state = env.state
+    table = table_candidates(4)
+    assert table.shape == (1 + 17 * 4, 4) and not table[0].any()
+    assert list(table[1 + 17 * 2 + 5]) == [0, 0, NUM_MOVES + 5, 0]   # UAV 2 serves, move 5
+    got = guide_actions(state, cfg, sched)
+    for n in range(2):                                   # each candidate's slot, one by one
+        one = state.select(n)
+        scores = []
+        for cand in table:
+            decision = decode_actions(cand[None], one)
+            plan = plan_slot(one, decision, cfg)
+            rec, _, _ = account_slot(one, plan, sched(one, plan, cfg), cfg)
+            ok = rec.uav_violations[0] == 0 and rec.uav_unpaid[0] <= 0
+            scores.append(rec.efficiency[0] if ok else -np.inf)
+        assert list(got[n]) == list(table[int(np.argmax(scores))])
+        assert np.isfinite(max(scores)) and max(scores) > 0   # someone serves here
+    assert env.state.slot == state.slot                  # the search ran on copies
+
+
+def test_guided_training_forces_the_guides_actions_in_the_guided_environments(monkeypatch):
+    import pytest
+    import tempfile
+    import wpmec_scheduler.learning.train as train_mod
+    from wpmec_sim.config import ConfigError, validate
+    with pytest.raises(ConfigError, match="guide_fraction = 1.5: out of range"):
+        validate(DistralConfig(guide="table_lookahead", guide_fraction=1.5))
+    cfg = make_config({"world": {"num_devices": 6, "num_uavs": 2, "num_aps": 2}})
+    hp = DistralConfig(hidden=16, layers=1, episodes=4, num_envs=4, slots=6, learning_starts=8,
+                       batch_size=8, buffer_size=200, eval_seeds=1, eval_slots=5,
+                       others_beta="sequential", reward="difference", validate_every=0,
+                       guide="table_lookahead", guide_fraction=0.5)
+    seen = []
+    real_decide = train_mod.decide_slot
+
+    def spy(state, policy, scheduler, c):
+        d = real_decide(state, policy, scheduler, c)
+        seen.append((policy.forced.copy(), policy.last_actions.copy(),
+                     train_mod.guide_actions(state.select([0, 1]), c, scheduler)))
+        return d
+    monkeypatch.setattr(train_mod, "decide_slot", spy)
+    with tempfile.TemporaryDirectory() as d:
+        card = train_mod.train(cfg, hp, d, progress=False, evaluate_after=False,
+                               log=lambda m: None)
+    assert len(seen) == 6 and card["hyperparameters"]["guide"] == "table_lookahead"
+    for forced, acted, expect in seen:
+        assert (forced[2:] == -1).all()                      # envs 2, 3 sample the policy
+        assert np.array_equal(forced[:2], expect)            # envs 0, 1: the guide's actions
+        assert np.array_equal(acted[:2], expect)             # ... and they are what was acted
+    assert "--guide table_lookahead" in card["command"]

@@ -89,6 +89,15 @@ class DistralConfig:
     reward: str = param("shared", "per-UAV reward: shared (19)-(20), the paper's, or difference "
                         "(eta minus eta of the same slot without UAV u's service, credit.py)",
                         choices=("shared", "difference"))
+    # -- guided exploration (not in the paper; guide.py) ------------------------------------
+    guide: str = param("none", "behaviour of some training environments: none (every one "
+                       "samples the task policies, Algorithm 1) or table_lookahead (a one-step "
+                       "search with the exact slot model over the table's nobody-serves and "
+                       "one-UAV-serves actions; off-policy data for (30) and pi0, guide.py)",
+                       choices=("none", "table_lookahead"))
+    guide_fraction: float = param(0.25, "with guide: the fraction of the num_envs training "
+                                  "environments the guide drives (the first round(f x "
+                                  "num_envs))", ge=0, le=1)
     # -- training ---------------------------------------------------------------------------
     episodes: int = param(640, "training episodes in all (num_envs run in lockstep)", ge=1,
                           le=10_000_000)

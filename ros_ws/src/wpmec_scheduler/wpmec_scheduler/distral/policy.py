@@ -42,6 +42,8 @@ class MuralPolicy:
         self.last_obs: np.ndarray | None = None       # (N, U, D) of the latest round
         self.last_actions: np.ndarray | None = None   # (N, U) action indices of the latest round
         self.last_logp: np.ndarray | None = None      # (N, U, 34) log pi_u of the latest round
+        # (N, U) actions that replace the policy's where >= 0 (training's guide, guide.py)
+        self.forced: np.ndarray | None = None
 
     def reset(self, num_envs: int, seed: int | None = None) -> None:
         self.rng = np.random.default_rng(0 if seed is None else seed)
@@ -68,6 +70,8 @@ class MuralPolicy:
             obs = encode(state, devices, cfg, self.hp, others_beta=shown)
             logp = self._log_policies(obs)
             actions = np.argmax(logp + noise, axis=-1)
+            if self.forced is not None:
+                actions = np.where(self.forced >= 0, self.forced, actions)
         self.last_obs, self.last_actions, self.last_logp = obs, actions, logp
         return decode_actions(actions, state)
 
@@ -95,6 +99,8 @@ class MuralPolicy:
             who = turn[:, k]
             a = np.argmax(logp[rows, who] + (noise[rows, who] if np.ndim(noise) else 0.0),
                           axis=-1)
+            if self.forced is not None:   # the guide's action; later UAVs see it as chosen
+                a = np.where(self.forced[rows, who] >= 0, self.forced[rows, who], a)
             actions[rows, who] = a
             shown[rows, who] = a // NUM_MOVES
             decided[rows, who] = True

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -47,12 +48,14 @@ from tqdm import tqdm
 
 from wpmec_sim.config import WpmecConfig, to_dict, validate
 from wpmec_sim.env import WpmecEnv
+from wpmec_sim.physics import ObservedState
 
 from ..algorithms import AlgorithmSpec, spec
 from ..alternation import DeviceSchedulerRole, decide_slot
 from ..device_side import make_device_scheduler
 from ..distral.agent import to_tensors
 from ..distral.config import DistralConfig, scenario_list
+from ..distral.guide import guide_actions, guided_envs
 from ..distral.model_io import save_model
 from ..distral.observation import encode, observation_size
 from ..distral.policy import MuralPolicy
@@ -166,6 +169,16 @@ def first_round_observation(env: WpmecEnv, scheduler, hp: DistralConfig) -> np.n
     return encode(env.state, devices, env.config, hp)
 
 
+def guide_forced(state, guided: np.ndarray, cfg: WpmecConfig, scheduler) -> np.ndarray:
+    """(N, U) the guide's actions in the environments ``guided``, -1 (the policy's) elsewhere."""
+    sub = ObservedState(slot=state.slot, **{f.name: getattr(state, f.name)[guided]
+                                            for f in dataclasses.fields(ObservedState)
+                                            if f.name != "slot"})
+    forced = np.full(state.uav_beta.shape, -1, dtype=np.int64)
+    forced[guided] = guide_actions(sub, cfg, scheduler)
+    return forced
+
+
 def train(cfg: WpmecConfig, hp: DistralConfig, out: str | Path, *, progress: bool = True,
           evaluate_after: bool = True, log=print, algorithm: str = "mural") -> dict:
     """Train ``algorithm`` (one of ``algorithms.TRAINABLE``), write the model directory ``out``,
@@ -222,6 +235,8 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
     decide_cfg = (cfg.replace(scheduling__max_rounds=hp.train_max_rounds)
                   if hp.train_max_rounds else cfg)
     batched_slots, total_slots = 0, iterations * hp.slots
+    guided = np.flatnonzero(guided_envs(hp.guide_fraction, n_envs)) if hp.guide != "none" \
+        else np.zeros(0, dtype=np.int64)
     try:
         for it in range(iterations):
             first = it * n_envs
@@ -239,7 +254,10 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
             ep_servers = np.zeros(n_envs)
             rounds, losses, seen = 0, [], []
             for _ in range(hp.slots):
-                # collect: one slot of Algorithm 2 with the sampling task policies
+                # collect: one slot of Algorithm 2 with the sampling task policies (the
+                # guided environments with the guide's actions)
+                if guided.size:
+                    policy.forced = guide_forced(env.state, guided, episode_cfg, scheduler)
                 d = decide_slot(env.state, policy, scheduler, decide_cfg)
                 obs, act = policy.last_obs, policy.last_actions
                 seen.append(obs)
