@@ -405,3 +405,28 @@ def test_guided_training_forces_the_guides_actions_in_the_guided_environments(mo
         assert np.array_equal(forced[:2], expect)            # envs 0, 1: the guide's actions
         assert np.array_equal(acted[:2], expect)             # ... and they are what was acted
     assert "--guide table_lookahead" in card["command"]
+
+
+def test_validate_slots_sets_the_validation_episodes_length(monkeypatch):
+    import tempfile
+    import wpmec_scheduler.learning.train as train_mod
+    lengths = []
+    real = train_mod.run_headless
+
+    def spy(cfg, policy, scheduler, slots, **kw):
+        lengths.append(slots)
+        return real(cfg, policy, scheduler, slots, **kw)
+    monkeypatch.setattr(train_mod, "run_headless", spy)
+    cfg = make_config({"world": {"num_devices": 6, "num_uavs": 2, "num_aps": 2}})
+    for validate_slots, batched, expect in ((0, False, [5, 5]), (12, False, [12, 12]),
+                                            (12, True, [12])):
+        lengths.clear()
+        hp = DistralConfig(hidden=16, layers=1, episodes=2, num_envs=2, slots=5,
+                           learning_starts=8, batch_size=8, buffer_size=200, eval_seeds=0,
+                           validate_every=1, validate_seeds=2, validate_slots=validate_slots,
+                           validate_batched=batched)
+        with tempfile.TemporaryDirectory() as d:
+            card = train_mod.train(cfg, hp, d, progress=False, evaluate_after=False,
+                                   log=lambda m: None)
+        assert lengths == expect, (validate_slots, batched)
+        assert card["training"]["best_validation"]["episode"] == 2

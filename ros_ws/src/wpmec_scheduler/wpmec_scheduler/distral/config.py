@@ -123,6 +123,10 @@ class DistralConfig:
                                 "seeds (0: never)", ge=0)
     validate_seeds: int = param(4, "validation scenario seeds 900000, 900001, ... (neither "
                                 "training nor held-out)", ge=1, le=100)
+    validate_slots: int = param(0, "slots per validation episode (0: slots, the training "
+                                "episodes' length); longer ones see the batteries run down as "
+                                "a 300-slot evaluation does (not in the paper)", ge=0,
+                                le=100_000)
     validate_batched: bool = param(False, "run the validation seeds as one batch of environments "
                                    "(about validate_seeds times faster; the alternation then "
                                    "stops on the whole batch's convergence, so a seed's run can "

@@ -107,18 +107,20 @@ def training_mixture(cfg: WpmecConfig, hp: DistralConfig) -> list[WpmecConfig]:
 
 
 def validate_greedy(cfg, agent, hp, scheduler, validation_reward) -> dict:
-    """The greedy policy on the validation seeds (one episode each): its mean reward per slot
+    """The greedy policy on the validation seeds (one episode each, ``validate_slots`` long):
+    its mean reward per slot
     (the algorithm's own, ``validation_reward(slot_metrics, cfg)``; MURAL's is eta / scale -
     lambda_u per violation, averaged over UAVs), its mean efficiency (Mbit/J) and its
     violations per episode."""
     policy = MuralPolicy(agent, hp, mode="greedy")
     reward, eff, viol = [], [], []
     seeds = range(VALIDATION_SEED_BASE, VALIDATION_SEED_BASE + hp.validate_seeds)
+    n_slots = hp.validate_slots or hp.slots
     if hp.validate_batched:   # one batch: faster; its alternation stops on the whole batch
-        runs = run_headless(cfg, policy, scheduler, hp.slots, num_envs=hp.validate_seeds,
+        runs = run_headless(cfg, policy, scheduler, n_slots, num_envs=hp.validate_seeds,
                             seed=VALIDATION_SEED_BASE)
     else:
-        runs = (run_headless(cfg, policy, scheduler, hp.slots, seed=s)[0] for s in seeds)
+        runs = (run_headless(cfg, policy, scheduler, n_slots, seed=s)[0] for s in seeds)
     for slots in runs:
         e = np.array([x["efficiency"] for x in slots])
         reward.append(np.mean([validation_reward(x, cfg) for x in slots]))
