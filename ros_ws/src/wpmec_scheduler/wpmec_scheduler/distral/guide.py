@@ -25,9 +25,7 @@ from wpmec_sim.physics import ObservedState, UavDecision
 
 from ..actions import MOVE_OFFSETS, NUM_MOVES
 from ..baselines.lookahead import evaluate_decisions, select_candidate
-
-GUIDES = ("none", "table_lookahead")
-
+from .config import DistralConfig
 
 def table_candidates(num_uavs: int) -> np.ndarray:
     """(K, U) action indices of the candidates, K = 1 + 17 U: nobody serves, then UAV u
@@ -53,8 +51,7 @@ def guide_actions(state: ObservedState, cfg: WpmecConfig, device_scheduler) -> n
     return table[best]
 
 
-def guided_envs(fraction: float, num_envs: int) -> np.ndarray:
-    """(N,) bool: the environments the guide drives, the first round(fraction x N) of them."""
-    guided = np.zeros(num_envs, dtype=bool)
-    guided[:int(round(fraction * num_envs))] = True
-    return guided
+def guided_envs(hp: DistralConfig, num_envs: int) -> np.ndarray:
+    """The indices of the environments the guide drives: the first round(guide_fraction x
+    num_envs) of them, none without a guide."""
+    return np.arange(int(round(hp.guide_fraction * num_envs)) if hp.guide != "none" else 0)

@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import copy
 import csv
-import dataclasses
 import json
 import time
 from pathlib import Path
@@ -48,7 +47,6 @@ from tqdm import tqdm
 
 from wpmec_sim.config import WpmecConfig, to_dict, validate
 from wpmec_sim.env import WpmecEnv
-from wpmec_sim.physics import ObservedState
 
 from ..algorithms import AlgorithmSpec, spec
 from ..alternation import DeviceSchedulerRole, decide_slot
@@ -108,10 +106,9 @@ def training_mixture(cfg: WpmecConfig, hp: DistralConfig) -> list[WpmecConfig]:
 
 def validate_greedy(cfg, agent, hp, scheduler, validation_reward) -> dict:
     """The greedy policy on the validation seeds (one episode each, ``validate_slots`` long):
-    its mean reward per slot
-    (the algorithm's own, ``validation_reward(slot_metrics, cfg)``; MURAL's is eta / scale -
-    lambda_u per violation, averaged over UAVs), its mean efficiency (Mbit/J) and its
-    violations per episode."""
+    its mean reward per slot (the algorithm's own, ``validation_reward(slot_metrics, cfg)``;
+    MURAL's is eta / scale - lambda_u per violation, averaged over UAVs), its mean efficiency
+    (Mbit/J) and its violations per episode."""
     policy = MuralPolicy(agent, hp, mode="greedy")
     reward, eff, viol = [], [], []
     seeds = range(VALIDATION_SEED_BASE, VALIDATION_SEED_BASE + hp.validate_seeds)
@@ -171,13 +168,16 @@ def first_round_observation(env: WpmecEnv, scheduler, hp: DistralConfig) -> np.n
     return encode(env.state, devices, env.config, hp)
 
 
+def decision_config(cfg: WpmecConfig, hp: DistralConfig) -> WpmecConfig:
+    """The scenario the training slots alternate in: Algorithm 1 alternates as execution does
+    (the scenario's I_max) unless ``train_max_rounds``."""
+    return cfg.replace(scheduling__max_rounds=hp.train_max_rounds) if hp.train_max_rounds else cfg
+
+
 def guide_forced(state, guided: np.ndarray, cfg: WpmecConfig, scheduler) -> np.ndarray:
     """(N, U) the guide's actions in the environments ``guided``, -1 (the policy's) elsewhere."""
-    sub = ObservedState(slot=state.slot, **{f.name: getattr(state, f.name)[guided]
-                                            for f in dataclasses.fields(ObservedState)
-                                            if f.name != "slot"})
     forced = np.full(state.uav_beta.shape, -1, dtype=np.int64)
-    forced[guided] = guide_actions(sub, cfg, scheduler)
+    forced[guided] = guide_actions(state.view().select(guided), cfg, scheduler)
     return forced
 
 
@@ -233,12 +233,9 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
     t_learn, steps_at_learn, validation_s = None, 0, 0.0
     env_slots = 0
     iterations = hp.episodes // n_envs
-    # Algorithm 1 alternates as execution does (the scenario's I_max) unless train_max_rounds
-    decide_cfg = (cfg.replace(scheduling__max_rounds=hp.train_max_rounds)
-                  if hp.train_max_rounds else cfg)
+    decide_cfg = decision_config(cfg, hp)
     batched_slots, total_slots = 0, iterations * hp.slots
-    guided = np.flatnonzero(guided_envs(hp.guide_fraction, n_envs)) if hp.guide != "none" \
-        else np.zeros(0, dtype=np.int64)
+    guided = guided_envs(hp, n_envs)
     try:
         for it in range(iterations):
             first = it * n_envs
@@ -248,8 +245,7 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
                 episode_cfg = mixture[int(mixture_rng.integers(len(mixture)))]
                 env = WpmecEnv(training_scenario(episode_cfg, hp), n_envs,
                                device_scheduler=scheduler)
-                decide_cfg = (episode_cfg.replace(scheduling__max_rounds=hp.train_max_rounds)
-                              if hp.train_max_rounds else episode_cfg)
+                decide_cfg = decision_config(episode_cfg, hp)
             env.reset(seed=seeds)
             policy.reset(n_envs, seed=int(rng.integers(2 ** 62)))
             ep_reward, ep_eff, ep_viol = np.zeros(n_envs), np.zeros(n_envs), np.zeros(n_envs)
