@@ -321,15 +321,11 @@ def cell(entry: dict | None, metric: str, scale: float = 1.0) -> str:
     return text + (f" (± {s_train * scale:.2f}, {k})" if k > 1 else "")
 
 
-def targets(agg: dict, sweeps: dict) -> list[str]:
+def target_rows(agg: dict, sweeps: dict) -> list[dict]:
     """Issue 14's targets at every point, as measured: MURAL's mean over its training seeds at
     least the lookahead's efficiency minus 1 %; every training seed above rotation and greedy;
-    at most 1 UAV violation per run."""
+    at most 1 UAV violation per run. One dict per point that has all four algorithms."""
     eff = "efficiency_mbit_per_j"
-    head = ["**Targets of the learned UAV side (MURAL) at every point**", "",
-            "| sweep | value | MURAL (mean over training seeds) | lookahead - 1 % | "
-            "worst training seed | rotation | greedy | max violations per run (mean over "
-            "seeds) | met |", "|---|---|---|---|---|---|---|---|---|"]
     rows = []
     for sweep, (_, values) in sweeps.items():
         for v in values:
@@ -341,25 +337,34 @@ def targets(agg: dict, sweeps: dict) -> list[str]:
             viol = max(x["uav_violations"] for x in m["per_training_seed"].values())
             met = (m[eff][0] >= 0.99 * la[eff][0] and worst > ro[eff][0] and worst > gr[eff][0]
                    and viol <= 1)
-            rows.append(f"| {sweep} | {v} | {m[eff][0]:.2f} | {0.99 * la[eff][0]:.2f} | "
-                        f"{worst:.2f} | {ro[eff][0]:.2f} | {gr[eff][0]:.2f} | {viol:.1f} | "
-                        f"{'yes' if met else 'no'} |")
+            rows.append({"sweep": sweep, "value": v, "mural": m[eff][0],
+                         "bound": 0.99 * la[eff][0], "worst": worst, "rotation": ro[eff][0],
+                         "greedy": gr[eff][0], "violations": viol, "met": met})
+    return rows
+
+
+def targets(agg: dict, sweeps: dict) -> list[str]:
+    """``target_rows`` as a markdown table (no lines when no point has all four algorithms)."""
+    head = ["**Targets of the learned UAV side (MURAL) at every point**", "",
+            "| sweep | value | MURAL (mean over training seeds) | lookahead - 1 % | "
+            "worst training seed | rotation | greedy | max violations per run (mean over "
+            "seeds) | met |", "|---|---|---|---|---|---|---|---|---|"]
+    rows = [f"| {r['sweep']} | {r['value']} | {r['mural']:.2f} | {r['bound']:.2f} | "
+            f"{r['worst']:.2f} | {r['rotation']:.2f} | {r['greedy']:.2f} | "
+            f"{r['violations']:.1f} | {'yes' if r['met'] else 'no'} |"
+            for r in target_rows(agg, sweeps)]
     return head + rows + [""] if rows else []
 
 
-def met_by_point(target_lines: list[str], sweeps: dict, base: WpmecConfig) -> dict:
-    """{point: met} from ``targets``' rows, a point being (sweep, value), or "base" for the base
+def met_by_point(rows: list[dict], sweeps: dict, base: WpmecConfig) -> dict:
+    """{point: met} from ``target_rows``, a point being (sweep, value), or "base" for the base
     scenario, which every sweep contains."""
     out = {}
-    for line in target_lines[4:]:
-        if not line.startswith("|"):
-            continue
-        cells = [c.strip() for c in line.strip().strip("|").split("|")]
-        sweep, value = cells[0], cells[1]
+    for r in rows:
         node = base
-        for part in sweeps[sweep][0].split("."):
+        for part in sweeps[r["sweep"]][0].split("."):
             node = getattr(node, part)
-        out["base" if str(node) == value else (sweep, value)] = cells[-1] == "yes"
+        out["base" if node == r["value"] else (r["sweep"], r["value"])] = r["met"]
     return out
 
 
@@ -382,7 +387,7 @@ def update_readme(readme: Path, out: Path, agg: dict, sweeps: dict, base: WpmecC
     command produced."""
     rel = lambda f: os.path.relpath(out / f, readme.parent)  # noqa: E731
     m = base.world.num_devices
-    met = met_by_point(targets(agg, sweeps), sweeps, base)
+    met = met_by_point(target_rows(agg, sweeps), sweeps, base)
     n_met = sum(met.values())
     plots = ", ".join(f"[{name}]({rel(f'sweep_{name}.png')})" for name in ("devices", "aps", "uavs"))
     body = (f"M = {m}, U = {base.world.num_uavs}, {base.world.num_aps} APs (mean ± std over "
