@@ -160,3 +160,38 @@ def test_service_features_by_hand():
     assert not tail[18:].any()                                  # padding of the absent UAVs
     # UAV 1 sees UAV 0 as better placed (nearer the devices): a positive gain
     assert obs[0, 1, observation_size(HP) + 17] > 0 > tail[17]
+
+
+def test_coverage_features_by_hand():
+    """The switch appends, per destination, the rate the UAV would add over the devices' best
+    known server, as a fraction of its own mean rate: 1 at its position when nobody serves."""
+    cfg = make_config({"world": {"num_devices": 3, "num_uavs": 2}})
+    state = hand_state(cfg)                      # UAV 0 at (500, 500) serves, UAV 1 does not
+    dev = DeviceDecision(alpha=np.array([[1, 1, 0]], np.int8), tau=np.array([0.3]))
+    hp = DistralConfig(coverage_features=True)
+    obs = encode(state, dev, cfg, hp)
+    assert obs.shape == (1, 2, observation_size(HP) + 17)
+    np.testing.assert_array_equal(obs[..., :observation_size(HP)], encode(state, dev, cfg, HP))
+    ch, h2 = cfg.channel, cfg.world.uav_altitude ** 2
+    snr0 = cfg.device.tx_power * ch.reference_gain / ch.noise_power
+
+    def rates(x, y):
+        return [math.log2(1 + snr0 / ((dx - x) ** 2 + (dy - y) ** 2 + h2))
+                for dx, dy in state.device_xy[0]]
+
+    def dest(xy, j):
+        return np.clip(np.asarray(xy) + MOVE_OFFSETS[j], 0, 1000)
+
+    served = rates(500.0, 500.0)
+    for viewer, xy, best in ((0, (500.0, 500.0), [0.0] * 3), (1, (600.0, 500.0), served)):
+        own = sum(rates(*xy))
+        tail = obs[0, viewer, observation_size(HP):]
+        for j in range(17):
+            added = sum(max(0.0, r - b) for r, b in zip(rates(*dest(xy, j)), best))
+            assert tail[j] == pytest.approx(added / own, rel=1e-6, abs=1e-7)
+    assert obs[0, 0, observation_size(HP)] == pytest.approx(1.0)
+    # UAV 1 reaches only the device at (606, 606) better than the serving UAV 0: it adds little
+    assert 0 < obs[0, 1, observation_size(HP)] < 0.5
+    # not yet decided this round (sequential): the others' last beta is not counted
+    late = encode(state, dev, cfg, hp, undecided=np.array([True, False]))
+    assert late[0, 1, observation_size(HP)] == pytest.approx(1.0)

@@ -4,6 +4,7 @@ trains with them."""
 import dataclasses
 
 import numpy as np
+import pytest
 import torch
 
 from wpmec_scheduler.actions import NUM_MOVES, decode_actions
@@ -137,19 +138,20 @@ def test_tiny_run_with_acted_next_observation():
     assert card["training"]["grad_steps"] == 16
 
 
-def test_show_others_writes_what_encode_writes():
+@pytest.mark.parametrize("coverage", [False, True])
+def test_show_others_writes_what_encode_writes(coverage):
     from wpmec_scheduler.distral.observation import encode_with_order, show_others
     cfg = make_config({"world": {"num_uavs": 5}})
-    hp = DistralConfig()
+    hp = DistralConfig(coverage_features=coverage)
     state, _, _, sched = _slot(cfg, [[0, 18, 0, 1, 20]] * 3, n=3)
     from wpmec_sim.env import loiter_decision
     devices = sched(state, plan_slot(state, loiter_decision(state), cfg), cfg)
     rng = np.random.default_rng(4)
-    obs, order = encode_with_order(state, devices, cfg, hp)
+    obs, enc = encode_with_order(state, devices, cfg, hp)
     for k in range(6):
         shown = rng.integers(0, 2, (3, 5)).astype(np.float64)
         undecided = np.arange(5) >= k
-        show_others(obs, order, shown, undecided)
+        show_others(obs, enc, shown, undecided)
         assert np.array_equal(obs, encode(state, devices, cfg, hp, others_beta=shown,
                                           undecided=undecided))
 
@@ -430,3 +432,18 @@ def test_validate_slots_sets_the_validation_episodes_length(monkeypatch):
                                    log=lambda m: None)
         assert lengths == expect, (validate_slots, batched)
         assert card["training"]["best_validation"]["episode"] == 2
+
+
+def test_selection_key_puts_checks_within_the_violation_limit_first():
+    from wpmec_scheduler.learning.train import selection_key
+    clean = {"reward_per_slot": 1.70, "violations": 0.0}
+    better_but_violating = {"reward_per_slot": 1.79, "violations": 2.5}
+    off = DistralConfig()                                  # the paper's rule: reward alone
+    assert selection_key(off, better_but_violating) > selection_key(off, clean)
+    limit = DistralConfig(select_max_violations=1.0)
+    assert selection_key(limit, clean) > selection_key(limit, better_but_violating)
+    # within one group the reward still decides
+    assert selection_key(limit, {"reward_per_slot": 1.75, "violations": 1.0}) > \
+        selection_key(limit, clean)
+    assert selection_key(limit, {"reward_per_slot": 1.80, "violations": 3.0}) > \
+        selection_key(limit, better_but_violating)

@@ -56,6 +56,13 @@ class DistralConfig:
                                    "distance) at each of its 17 move destinations, and the "
                                    "others' at their positions (observation.py); not in the "
                                    "paper")
+    coverage_features: bool = param(False, "append, for each of the UAV's 17 move "
+                                    "destinations, the service it would add to what the others "
+                                    "known to serve already give the devices (the mean over the "
+                                    "devices of the rate above their best known server's, as a "
+                                    "fraction of its own q; observation.py); with others_beta="
+                                    "sequential it follows the choices of this round; not in "
+                                    "the paper")
     # -- learning ---------------------------------------------------------------------------
     lr: float = param(1e-3, "Adam learning rate (Q networks and pi0)", gt=0, le=1)
     lr_schedule: str = param("constant", "learning rate over training: constant (Table II) or "
@@ -133,6 +140,11 @@ class DistralConfig:
                                    "differ slightly from its run alone)")
     select_best: bool = param(True, "keep the checkpoint with the best validation reward "
                               "(else the final weights)")
+    select_max_violations: float = param(-1.0, "with select_best: checks whose UAV violations "
+                                         "per validation episode are at most this rank above "
+                                         "every check with more, the best reward first within "
+                                         "each group (-1: off, the reward alone decides; not in "
+                                         "the paper)", ge=-1, le=1e6)
     # -- evaluation (evaluate.py) -----------------------------------------------------------
     eval_seed: int = param(1000, "first held-out scenario seed (training seeds are >= 1e6)",
                            ge=0, lt=1_000_000)

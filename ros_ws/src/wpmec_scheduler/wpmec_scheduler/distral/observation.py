@@ -25,6 +25,20 @@ With ``service_features`` (a switch, not in the paper) two blocks follow the gri
 6. each other UAV's relative gain SERVICE_GAIN_SCALE (q_j / q - 1) at its position, in the
    others' order, zeros after the last.
 
+With ``coverage_features`` (a switch, not in the paper) one more block follows:
+
+7. coverage (17): for its position and each of its 16 move destinations, the mean over the
+   devices of max(0, r_dest - r_best) divided by the mean of r at its position, where r_best is
+   a device's best uplink rate from the others known to serve (the UAVs shown with beta 1 and
+   present flag 1: with others_beta=sequential, those that chose to serve earlier in this round).
+   1 at its position when nobody is known to serve; near 0 when a better-placed UAV serves.
+
+Why: a device offloads to its best serving UAV, so a second server adds only the devices it
+reaches better than the first. Whether to serve as well is the comparison of that increment with
+the computing power it costs, and an MLP would otherwise have to take a max over the others'
+slots, masked by their beta and flag, of rates it never sees. Like block 5 it is geometry and the
+others' shown choices only.
+
 The gains are relative and scaled because they are small: a 25 m move changes q by 1-3 %, the
 UAVs' positions differ by a few per cent more, and those differences decide the slot.
 
@@ -49,6 +63,8 @@ over devices or UAVs.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from wpmec_sim.config import WpmecConfig
@@ -67,21 +83,66 @@ SERVICE_GAIN_SCALE = 20.0   # relative gains of about 1-7 % read as 0.2-1.4
 
 def observation_size(hp: DistralConfig) -> int:
     """Length of one UAV's observation vector."""
+    return coverage_column(hp) + (NUM_MOVES if hp.coverage_features else 0)
+
+
+def coverage_column(hp: DistralConfig) -> int:
+    """Index of the first entry of the coverage block (block 7), the length of the rest."""
     service = (NUM_MOVES + hp.max_uavs - 1) if hp.service_features else 0
     return (OWN_FEATURES + GLOBAL_FEATURES + OTHER_FEATURES * (hp.max_uavs - 1)
             + CELL_CHANNELS * hp.rings * SECTORS + service)
 
 
-def service_quality(device_xy: np.ndarray, points: np.ndarray, cfg: WpmecConfig) -> np.ndarray:
-    """Mean over the devices of the uplink rate from each point, as a fraction of the rate at
-    zero horizontal distance: ``device_xy`` (N, M, 2), ``points`` (N, ..., 2) -> (N, ...)."""
+@dataclass(frozen=True)
+class Encoding:
+    """What ``show_others`` needs of an ``encode_with_order`` call: the others' order (N, U,
+    U - 1), nearest first, and, with coverage features, every UAV's uplink rates (N, U, 17, M)
+    from its 17 destinations to the devices and the block's first column."""
+    order: np.ndarray
+    rates: np.ndarray | None = None
+    coverage_at: int = 0
+
+
+def uplink_rates(device_xy: np.ndarray, points: np.ndarray, cfg: WpmecConfig) -> np.ndarray:
+    """The devices' uplink rates log2(1 + P_m h / delta^2) from each point: ``device_xy``
+    (N, M, 2), ``points`` (N, ..., 2) -> (N, ..., M)."""
     ch, h2 = cfg.channel, cfg.world.uav_altitude ** 2
     snr0 = cfg.device.tx_power * ch.reference_gain / ch.noise_power
     lead = points.shape[1:-1]
     p = points.reshape(points.shape[0], -1, 1, 2)                          # (N, K, 1, 2)
     d = device_xy[:, None, :, :] - p                                        # (N, K, M, 2)
     rate = np.log2(1.0 + snr0 / (d[..., 0] ** 2 + d[..., 1] ** 2 + h2))
-    return (rate.mean(axis=-1) / np.log2(1.0 + snr0 / h2)).reshape((points.shape[0],) + lead)
+    return rate.reshape((points.shape[0],) + lead + (device_xy.shape[1],))
+
+
+def zero_distance_rate(cfg: WpmecConfig) -> float:
+    """The uplink rate at zero horizontal distance, the unit of ``service_quality``."""
+    ch = cfg.channel
+    snr0 = cfg.device.tx_power * ch.reference_gain / ch.noise_power
+    return float(np.log2(1.0 + snr0 / cfg.world.uav_altitude ** 2))
+
+
+def service_quality(device_xy: np.ndarray, points: np.ndarray, cfg: WpmecConfig) -> np.ndarray:
+    """Mean over the devices of the uplink rate from each point, as a fraction of the rate at
+    zero horizontal distance: ``device_xy`` (N, M, 2), ``points`` (N, ..., 2) -> (N, ...)."""
+    return uplink_rates(device_xy, points, cfg).mean(axis=-1) / zero_distance_rate(cfg)
+
+
+def coverage(rates: np.ndarray, shown_beta: np.ndarray, undecided) -> np.ndarray:
+    """Block 7 for every UAV: ``rates`` (N, U, 17, M) from ``uplink_rates`` at the 17
+    destinations, ``shown_beta`` (N, U) and ``undecided`` (None, (U,) or (N, U)) as ``encode``
+    takes them -> (N, U, 17)."""
+    n, u = shown_beta.shape
+    known = np.asarray(shown_beta) == 1
+    if undecided is not None:
+        known = known & ~np.broadcast_to(np.asarray(undecided, dtype=bool), (n, u))
+    here = rates[:, :, 0, :]                                                # (N, U, M)
+    served = np.where(known[:, :, None], here, 0.0)                         # rates are > 0
+    # for viewer i the best known server j != i: (N, i, j, M) with j = i masked out
+    others = np.where(np.eye(u, dtype=bool)[None, :, :, None], 0.0, served[:, None, :, :])
+    best = others.max(axis=2)                                               # (N, U, M)
+    added = np.maximum(rates - best[:, :, None, :], 0.0).mean(axis=-1)     # (N, U, 17)
+    return added / here.mean(axis=-1)[..., None]
 
 
 def ring_edges(hp: DistralConfig) -> np.ndarray:
@@ -100,16 +161,20 @@ def encode(state: ObservedState, devices: DeviceDecision, cfg: WpmecConfig,
     return encode_with_order(state, devices, cfg, hp, others_beta, undecided)[0]
 
 
-def show_others(obs: np.ndarray, order: np.ndarray, others_beta: np.ndarray,
+def show_others(obs: np.ndarray, enc: Encoding, others_beta: np.ndarray,
                 undecided: np.ndarray) -> None:
     """Rewrite, in place, the beta and present columns of the others' block of ``obs`` (from
-    ``encode_with_order``, whose ``order`` it takes) as ``encode`` would write them for
-    ``others_beta`` and ``undecided`` ((U,) or, one row per environment, (N, U)): the same
-    floats, without recomputing the rest (the sequential decisions change only these columns
-    from one UAV to the next)."""
+    ``encode_with_order``, whose ``Encoding`` it takes), and the coverage block if there is one,
+    as ``encode`` would write them for ``others_beta`` and ``undecided`` ((U,) or, one row per
+    environment, (N, U)): the same floats, without recomputing the rest (the sequential
+    decisions change only these columns from one UAV to the next)."""
     n, u = others_beta.shape
     if u < 2:
         return
+    order = enc.order
+    if enc.rates is not None:
+        obs[..., enc.coverage_at:enc.coverage_at + NUM_MOVES] = coverage(
+            enc.rates, others_beta, undecided)
     cols = OWN_FEATURES + GLOBAL_FEATURES + OTHER_FEATURES * np.arange(u - 1)
     rows = np.arange(n)[:, None, None]   # row n of order indexes environment n's UAVs
     obs[..., cols + 3] = np.asarray(others_beta, dtype=np.float64)[rows, order]
@@ -119,9 +184,9 @@ def show_others(obs: np.ndarray, order: np.ndarray, others_beta: np.ndarray,
 
 def encode_with_order(state: ObservedState, devices: DeviceDecision, cfg: WpmecConfig,
                       hp: DistralConfig, others_beta: np.ndarray | None = None,
-                      undecided: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """``encode``'s observations and the order of the others' block: (N, U, U - 1) indices of
-    the other UAVs, nearest first (for ``show_others``)."""
+                      undecided: np.ndarray | None = None) -> tuple[np.ndarray, Encoding]:
+    """``encode``'s observations and what ``show_others`` needs to rewrite the parts that
+    depend on the others' shown beta (``Encoding``)."""
     n, u = state.uav_energy.shape
     m = state.device_energy.shape[1]
     if u > hp.max_uavs:
@@ -188,12 +253,20 @@ def encode_with_order(state: ObservedState, devices: DeviceDecision, cfg: WpmecC
     grid = np.stack([count / m, e_sum / safe, a_sum / safe], axis=-1).reshape(n, u, -1)
 
     blocks = [own, glob, others, grid]
-    if hp.service_features:
+    rates = None
+    if hp.service_features or hp.coverage_features:
         side_xy = np.array([side, side])
         dest = np.clip(uav_xy[:, :, None, :] + MOVE_OFFSETS[None, None], 0.0, side_xy)
-        q = service_quality(state.device_xy, dest, cfg)                     # (N, U, 17)
+        rates = uplink_rates(state.device_xy, dest, cfg)                    # (N, U, 17, M)
+    if hp.service_features:
+        q = rates.mean(axis=-1) / zero_distance_rate(cfg)                  # (N, U, 17)
         q_own = q[..., :1]
         gain = lambda x: SERVICE_GAIN_SCALE * (x / q_own - 1.0)            # noqa: E731
         q_others = per_uav(q[..., 0])                                       # (N, U, U-1)
         blocks += [q_own, gain(q[..., 1:]), gain(q_others), np.zeros((n, u, hp.max_uavs - u))]
-    return np.concatenate(blocks, axis=-1).astype(np.float32), order
+    if hp.coverage_features:
+        blocks.append(coverage(rates, shown, undecided))
+    else:
+        rates = None
+    return (np.concatenate(blocks, axis=-1).astype(np.float32),
+            Encoding(order, rates, coverage_column(hp)))

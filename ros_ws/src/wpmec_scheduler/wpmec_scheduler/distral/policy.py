@@ -91,10 +91,10 @@ class MuralPolicy:
         actions = np.empty((n, u), dtype=np.int64)
         # encoded once; from one UAV to the next only the others' beta and present flag change
         # (show_others writes both before each UAV's forward)
-        obs, order = encode_with_order(state, devices, cfg, self.hp)
+        obs, enc = encode_with_order(state, devices, cfg, self.hp)
         obs_out, logp_out = np.empty_like(obs), np.empty((n, u, NUM_ACTIONS), dtype=np.float32)
         for k in range(u):
-            show_others(obs, order, shown, ~decided)
+            show_others(obs, enc, shown, ~decided)
             logp = self._log_policies(obs)
             who = turn[:, k]
             a = np.argmax(logp[rows, who] + (noise[rows, who] if np.ndim(noise) else 0.0),

@@ -104,6 +104,15 @@ def training_mixture(cfg: WpmecConfig, hp: DistralConfig) -> list[WpmecConfig]:
     return out
 
 
+def selection_key(hp: DistralConfig, check: dict) -> tuple:
+    """What the kept checkpoint maximises (``select_best``): the validation reward, after
+    (``select_max_violations`` >= 0) whether the check kept its violations per episode within
+    the limit. Why the limit: the reward charges one violation lambda_u / (U x slots), far under
+    the checks' differences in efficiency, while the targets allow one a 300-slot run."""
+    within = hp.select_max_violations < 0 or check["violations"] <= hp.select_max_violations
+    return (within, check["reward_per_slot"])
+
+
 def validate_greedy(cfg, agent, hp, scheduler, validation_reward) -> dict:
     """The greedy policy on the validation seeds (one episode each, ``validate_slots`` long):
     its mean reward per slot (the algorithm's own, ``validation_reward(slot_metrics, cfg)``;
@@ -290,7 +299,7 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
                 t_check = time.perf_counter()
                 check = validate_greedy(cfg, agent, hp, scheduler, learned.validation_reward)
                 checks.append((first + n_envs, check["efficiency_mbit_per_j"]))
-                if best is None or check["reward_per_slot"] > best["reward_per_slot"]:
+                if best is None or selection_key(hp, check) > selection_key(hp, best):
                     best = {"episode": first + n_envs, "grad_steps": learner.steps, **check,
                             "state": copy.deepcopy(agent.state_dict())}
                 validation_s += time.perf_counter() - t_check
@@ -332,8 +341,11 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
         training["best_validation"] = {k: v for k, v in best.items() if k != "state"}
     if hp.select_best and best is not None:
         agent.load_state_dict(best["state"])   # the checkpoint with the best validation reward
-        training["selected"] = (f"checkpoint after episode {best['episode']} (best validation "
-                                f"reward of {len(checks)} checks)")
+        rule = ("best validation reward" if hp.select_max_violations < 0 else
+                f"best validation reward among those with at most {hp.select_max_violations:g} "
+                f"violations per episode, if any")
+        training["selected"] = (f"checkpoint after episode {best['episode']} ({rule} of "
+                                f"{len(checks)} checks)")
     else:
         training["selected"] = "final weights"
     return _write_model(cfg, hp, out, alg, agent, device_side, training, returns, checks,
