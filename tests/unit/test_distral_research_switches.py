@@ -154,6 +154,16 @@ def test_show_others_writes_what_encode_writes(coverage):
         show_others(obs, enc, shown, undecided)
         assert np.array_equal(obs, encode(state, devices, cfg, hp, others_beta=shown,
                                           undecided=undecided))
+    # one environment's UAV 2 decides to serve: only that environment's known servers change
+    undecided = np.broadcast_to(np.arange(5) >= 3, (3, 5)).copy()
+    undecided[1, 2] = True
+    shown[:] = 0
+    shown[:, 2] = 1
+    show_others(obs, enc, shown, undecided)
+    undecided[1, 2] = False
+    show_others(obs, enc, shown, undecided)
+    assert np.array_equal(obs, encode(state, devices, cfg, hp, others_beta=shown,
+                                      undecided=undecided))
 
 
 def test_linear_lr_schedule_runs_from_lr_to_lr_final_and_constant_stays():

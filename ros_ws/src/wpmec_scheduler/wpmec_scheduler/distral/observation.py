@@ -93,14 +93,17 @@ def coverage_column(hp: DistralConfig) -> int:
             + CELL_CHANNELS * hp.rings * SECTORS + service)
 
 
-@dataclass(frozen=True)
+@dataclass
 class Encoding:
     """What ``show_others`` needs of an ``encode_with_order`` call: the others' order (N, U,
     U - 1), nearest first, and, with coverage features, every UAV's uplink rates (N, U, 17, M)
-    from its 17 destinations to the devices and the block's first column."""
+    from its 17 destinations to the devices, the block's first column and which UAVs the block
+    now counts as known servers (N, U), so that only environments where that changed are
+    recomputed (a UAV that decides not to serve changes nothing)."""
     order: np.ndarray
     rates: np.ndarray | None = None
     coverage_at: int = 0
+    known: np.ndarray | None = None
 
 
 def uplink_rates(device_xy: np.ndarray, points: np.ndarray, cfg: WpmecConfig) -> np.ndarray:
@@ -128,14 +131,19 @@ def service_quality(device_xy: np.ndarray, points: np.ndarray, cfg: WpmecConfig)
     return uplink_rates(device_xy, points, cfg).mean(axis=-1) / zero_distance_rate(cfg)
 
 
-def coverage(rates: np.ndarray, shown_beta: np.ndarray, undecided) -> np.ndarray:
-    """Block 7 for every UAV: ``rates`` (N, U, 17, M) from ``uplink_rates`` at the 17
-    destinations, ``shown_beta`` (N, U) and ``undecided`` (None, (U,) or (N, U)) as ``encode``
-    takes them -> (N, U, 17)."""
-    n, u = shown_beta.shape
+def known_servers(shown_beta: np.ndarray, undecided) -> np.ndarray:
+    """(N, U): the UAVs shown with beta 1 and present flag 1 (``undecided``: None, (U,) or
+    (N, U), as ``encode`` takes it)."""
     known = np.asarray(shown_beta) == 1
     if undecided is not None:
-        known = known & ~np.broadcast_to(np.asarray(undecided, dtype=bool), (n, u))
+        known = known & ~np.broadcast_to(np.asarray(undecided, dtype=bool), known.shape)
+    return known
+
+
+def coverage(rates: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """Block 7 for every UAV: ``rates`` (N, U, 17, M) from ``uplink_rates`` at the 17
+    destinations, ``known`` (N, U) from ``known_servers`` -> (N, U, 17)."""
+    u = known.shape[1]
     here = rates[:, :, 0, :]                                                # (N, U, M)
     served = np.where(known[:, :, None], here, 0.0)                         # rates are > 0
     # for viewer i the best known server j != i: (N, i, j, M) with j = i masked out
@@ -173,8 +181,12 @@ def show_others(obs: np.ndarray, enc: Encoding, others_beta: np.ndarray,
         return
     order = enc.order
     if enc.rates is not None:
-        obs[..., enc.coverage_at:enc.coverage_at + NUM_MOVES] = coverage(
-            enc.rates, others_beta, undecided)
+        known = known_servers(others_beta, undecided)
+        changed = np.flatnonzero((known != enc.known).any(axis=1))
+        if changed.size:   # per environment the same floats as all of them at once
+            obs[changed, :, enc.coverage_at:enc.coverage_at + NUM_MOVES] = coverage(
+                enc.rates[changed], known[changed])
+            enc.known = known
     cols = OWN_FEATURES + GLOBAL_FEATURES + OTHER_FEATURES * np.arange(u - 1)
     rows = np.arange(n)[:, None, None]   # row n of order indexes environment n's UAVs
     obs[..., cols + 3] = np.asarray(others_beta, dtype=np.float64)[rows, order]
@@ -264,9 +276,11 @@ def encode_with_order(state: ObservedState, devices: DeviceDecision, cfg: WpmecC
         gain = lambda x: SERVICE_GAIN_SCALE * (x / q_own - 1.0)            # noqa: E731
         q_others = per_uav(q[..., 0])                                       # (N, U, U-1)
         blocks += [q_own, gain(q[..., 1:]), gain(q_others), np.zeros((n, u, hp.max_uavs - u))]
+    known = None
     if hp.coverage_features:
-        blocks.append(coverage(rates, shown, undecided))
+        known = known_servers(shown, undecided)
+        blocks.append(coverage(rates, known))
     else:
         rates = None
     return (np.concatenate(blocks, axis=-1).astype(np.float32),
-            Encoding(order, rates, coverage_column(hp)))
+            Encoding(order, rates, coverage_column(hp), known))
