@@ -80,6 +80,13 @@ def test_selection_rule_ties_go_to_the_lowest_seed():
     card = lambda r: {"training": {"best_validation": {"reward_per_slot": r}}}  # noqa: E731
     assert selected_seed({2: card(1.0), 0: card(1.0), 1: card(0.5)}) == 0
     assert selected_seed({2: card(1.5), 0: card(1.0)}) == 2
+    # with a violation limit the seeds within it come first (the checkpoints' own key)
+    viol = lambda r, v: {"training": {"best_validation": {"reward_per_slot": r,  # noqa: E731
+                                                          "violations": v}}}
+    limit = DistralConfig(select_max_violations=1.0)
+    assert selected_seed({0: viol(1.5, 3.0), 1: viol(1.2, 0.5)}) == 0
+    assert selected_seed({0: viol(1.5, 3.0), 1: viol(1.2, 0.5)}, limit) == 1
+    assert selected_seed({0: viol(1.5, 3.0), 1: viol(1.2, 2.0)}, limit) == 0
     with pytest.raises(ValueError):
         train_seeds(CFG, TINY, "unused", [1, 1])
 

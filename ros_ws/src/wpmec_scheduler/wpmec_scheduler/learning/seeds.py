@@ -6,7 +6,10 @@ directory of its own), and one of them is kept in ``OUT/`` itself by a stated ru
 
     SELECTION_RULE: the seed with the highest mean validation reward per slot of its selected
     checkpoint (``training.best_validation.reward_per_slot``, the algorithm's own reward on the
-    validation seeds 900000+), ties to the lowest seed. The evaluation seeds (1000+) play no part.
+    validation seeds 900000+), ties to the lowest seed; with ``select_max_violations`` >= 0 the
+    seeds whose selected checkpoint kept within that many violations per validation episode
+    rank first (the checkpoints' own key, ``train.selection_key``). The evaluation seeds (1000+)
+    play no part.
 
 The kept directory's card adds ``training_seeds``: every seed's validation and held-out
 evaluation, the rule and the kept seed, so the spread over training seeds is on record; the
@@ -23,11 +26,13 @@ from wpmec_sim.config import WpmecConfig, from_dict, make_config, to_dict
 
 from ..distral.config import DistralConfig
 from ..distral.model_io import CARD
-from .train import train
+from .train import selection_key, train
 
 SELECTION_RULE = ("highest mean validation reward per slot of the selected checkpoint "
                   "(training.best_validation.reward_per_slot, validation seeds 900000+), ties to "
-                  "the lowest seed; the evaluation seeds play no part")
+                  "the lowest seed; with select_max_violations >= 0 the seeds whose checkpoint "
+                  "kept within that many violations per validation episode first; the "
+                  "evaluation seeds play no part")
 SEEDS_DIR = "seeds"
 
 
@@ -65,11 +70,11 @@ def finished_card(directory: Path, job: tuple) -> dict | None:
     return card if same else None
 
 
-def selected_seed(cards: dict[int, dict]) -> int:
-    """SELECTION_RULE over {seed: card}."""
+def selected_seed(cards: dict[int, dict], hp: DistralConfig | None = None) -> int:
+    """SELECTION_RULE over {seed: card} (``hp``: the select_max_violations that trained them)."""
     def score(seed):
-        return cards[seed]["training"].get("best_validation", {}).get("reward_per_slot",
-                                                                     float("-inf"))
+        best = cards[seed]["training"].get("best_validation")
+        return selection_key(hp or DistralConfig(), best) if best else (False, float("-inf"))
     return max(sorted(cards), key=score)
 
 
@@ -98,7 +103,7 @@ def train_seeds(cfg: WpmecConfig, hp: DistralConfig, out: str | Path, seeds: lis
         for s, job in jobs.items():
             cards[s] = _train_one(*job)
             log(f"seed {s}: {_line(cards[s])}")
-    kept = selected_seed(cards)
+    kept = selected_seed(cards, hp)
     for f in seed_dir(out, kept).iterdir():        # the kept seed's files, the seeds/ kept too
         target = out / f.name
         if f.is_dir():
