@@ -341,11 +341,11 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
         training["best_validation"] = {k: v for k, v in best.items() if k != "state"}
     if hp.select_best and best is not None:
         agent.load_state_dict(best["state"])   # the checkpoint with the best validation reward
-        rule = ("best validation reward" if hp.select_max_violations < 0 else
-                f"best validation reward among those with at most {hp.select_max_violations:g} "
-                f"violations per episode, if any")
-        training["selected"] = (f"checkpoint after episode {best['episode']} ({rule} of "
-                                f"{len(checks)} checks)")
+        rule = (f"best validation reward of {len(checks)} checks"
+                if hp.select_max_violations < 0 else
+                f"best validation reward of the {len(checks)} checks, those with at most "
+                f"{hp.select_max_violations:g} violations per episode first")
+        training["selected"] = f"checkpoint after episode {best['episode']} ({rule})"
     else:
         training["selected"] = "final weights"
     return _write_model(cfg, hp, out, alg, agent, device_side, training, returns, checks,
