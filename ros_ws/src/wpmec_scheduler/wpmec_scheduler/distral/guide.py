@@ -27,6 +27,7 @@ from ..actions import MOVE_OFFSETS, NUM_MOVES
 from ..baselines.lookahead import evaluate_decisions, select_candidate
 from .config import DistralConfig
 
+
 def table_candidates(num_uavs: int) -> np.ndarray:
     """(K, U) action indices of the candidates, K = 1 + 17 U: nobody serves, then UAV u
     serving with move j (u-major, j-minor)."""

@@ -106,11 +106,16 @@ class Encoding:
     known: np.ndarray | None = None
 
 
+def reference_snr(cfg: WpmecConfig) -> float:
+    """P_m beta_0 / delta^2: a device's uplink SNR at unit distance (h = beta_0 / d^2)."""
+    ch = cfg.channel
+    return cfg.device.tx_power * ch.reference_gain / ch.noise_power
+
+
 def uplink_rates(device_xy: np.ndarray, points: np.ndarray, cfg: WpmecConfig) -> np.ndarray:
     """The devices' uplink rates log2(1 + P_m h / delta^2) from each point: ``device_xy``
     (N, M, 2), ``points`` (N, ..., 2) -> (N, ..., M)."""
-    ch, h2 = cfg.channel, cfg.world.uav_altitude ** 2
-    snr0 = cfg.device.tx_power * ch.reference_gain / ch.noise_power
+    snr0, h2 = reference_snr(cfg), cfg.world.uav_altitude ** 2
     lead = points.shape[1:-1]
     p = points.reshape(points.shape[0], -1, 1, 2)                          # (N, K, 1, 2)
     d = device_xy[:, None, :, :] - p                                        # (N, K, M, 2)
@@ -120,9 +125,7 @@ def uplink_rates(device_xy: np.ndarray, points: np.ndarray, cfg: WpmecConfig) ->
 
 def zero_distance_rate(cfg: WpmecConfig) -> float:
     """The uplink rate at zero horizontal distance, the unit of ``service_quality``."""
-    ch = cfg.channel
-    snr0 = cfg.device.tx_power * ch.reference_gain / ch.noise_power
-    return float(np.log2(1.0 + snr0 / cfg.world.uav_altitude ** 2))
+    return float(np.log2(1.0 + reference_snr(cfg) / cfg.world.uav_altitude ** 2))
 
 
 def service_quality(device_xy: np.ndarray, points: np.ndarray, cfg: WpmecConfig) -> np.ndarray:
@@ -276,11 +279,9 @@ def encode_with_order(state: ObservedState, devices: DeviceDecision, cfg: WpmecC
         gain = lambda x: SERVICE_GAIN_SCALE * (x / q_own - 1.0)            # noqa: E731
         q_others = per_uav(q[..., 0])                                       # (N, U, U-1)
         blocks += [q_own, gain(q[..., 1:]), gain(q_others), np.zeros((n, u, hp.max_uavs - u))]
-    known = None
-    if hp.coverage_features:
-        known = known_servers(shown, undecided)
-        blocks.append(coverage(rates, known))
-    else:
-        rates = None
+    if not hp.coverage_features:
+        return np.concatenate(blocks, axis=-1).astype(np.float32), Encoding(order)
+    known = known_servers(shown, undecided)
+    blocks.append(coverage(rates, known))
     return (np.concatenate(blocks, axis=-1).astype(np.float32),
             Encoding(order, rates, coverage_column(hp), known))

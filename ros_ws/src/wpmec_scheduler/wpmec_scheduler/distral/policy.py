@@ -89,9 +89,11 @@ class MuralPolicy:
         turn = decision_turns(state, cfg, self.hp)                       # (N, U): who decides k-th
         decided = np.zeros((n, u), dtype=bool)
         actions = np.empty((n, u), dtype=np.int64)
-        # encoded once; from one UAV to the next only the others' beta and present flag change
-        # (show_others writes both before each UAV's forward)
-        obs, enc = encode_with_order(state, devices, cfg, self.hp)
+        # encoded once, as the first UAV sees it (nobody decided: the coverage block is then
+        # final, not recomputed by the first show_others); from one UAV to the next only the
+        # others' beta and present flag change (show_others writes both before each forward)
+        obs, enc = encode_with_order(state, devices, cfg, self.hp,
+                                     undecided=np.ones(u, dtype=bool))
         obs_out, logp_out = np.empty_like(obs), np.empty((n, u, NUM_ACTIONS), dtype=np.float32)
         for k in range(u):
             show_others(obs, enc, shown, ~decided)
