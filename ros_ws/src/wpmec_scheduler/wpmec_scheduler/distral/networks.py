@@ -8,7 +8,8 @@ no meaning in a fleet of another size, and one model with 8 heads trained at U =
 heads that never saw a transition. So the U sweep of model.md section 9 uses one trained model
 per U (``models/mural-default`` for U = 4, ``models/mural-u5`` ... ``mural-u8``), each trained
 exactly as the paper trains its U + 1 networks for the scenario at hand; loading refuses a model
-whose U differs from the scenario's.
+whose U differs from the scenario's. (A model runs at any M and AP count; the M and AP sweeps
+have one trained at each point too, ``models.py``.)
 
 The U task networks are one ``QEnsemble``: stacked weights (U, in, out) applied with one batched
 matrix product per layer. It computes the same function as U separate MLPs (the parameters of
