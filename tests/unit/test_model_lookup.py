@@ -59,3 +59,14 @@ def test_a_point_model_whose_card_disagrees_is_not_taken(root):
     cfg = make_config()
     assert models.default_model_dir(cfg.replace(**{"world.num_devices": 60})) == default
     assert models.default_model_dir(cfg.replace(**{"world.num_aps": 7})) == default
+
+
+@pytest.mark.parametrize("world, name", [({"num_aps": 7}, "mural-ap7"),
+                                         ({"num_devices": 60}, "mural-m60")])
+def test_the_committed_point_model_is_what_a_run_loads(world, name):
+    """The committed models: a run at a sweep point loads that point's weights and says so."""
+    pytest.importorskip("torch")
+    from wpmec_scheduler.algorithms import make_policy
+    cfg = make_config().replace(**{f"world.{k}": v for k, v in world.items()})
+    policy = make_policy("mural", cfg)
+    assert policy.model_dir == str(models.REPO_MODELS / name)

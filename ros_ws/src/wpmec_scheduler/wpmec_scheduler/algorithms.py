@@ -4,7 +4,8 @@ An algorithm is a UAV side and a device side. A UAV side is either a plain polic
 random, and the two reference policies lookahead and rotation) or a learned one: a module that
 supplies the networks, the learner and the reward to the shared training loop
 (``learning/train.py``) and whose trained weights live in ``models/<model>-default`` /
-``models/<model>-u<U>``. NSD and OO run MURAL's trained UAV policy with other device sides.
+``models/<model>-u<U>`` (and, where trained, one per point of the M and AP sweeps: ``models.py``).
+NSD and OO run MURAL's trained UAV policy with other device sides.
 
 Adding an algorithm is one entry here plus its own module. The learned modules import torch, so
 they are named by module path and imported when used (``AlgorithmSpec.learned_module``): this
@@ -101,7 +102,7 @@ def make_policy(name: str, cfg: WpmecConfig, model_dir: str | Path | None = None
                          + (", or pass a model directory)" if committed else ")"))
     from .distral.policy import MuralPolicy   # torch: only when a learned side runs
     agent, hp, _ = load_model(model_dir, cfg, s.model)
-    return MuralPolicy(agent, hp, mode="greedy", name=name)
+    return MuralPolicy(agent, hp, mode="greedy", name=name, model_dir=str(model_dir))
 
 
 def load_model(model_dir: str | Path, cfg: WpmecConfig | None = None, name: str = "mural"):

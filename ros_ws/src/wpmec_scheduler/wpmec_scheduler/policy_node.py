@@ -43,7 +43,9 @@ class PolicyNode(DecisionNode):
         self.pub = self.publisher(T.UAV_DECISION)
         self.subscribe(T.STATE, self._on_state)
         self.subscribe(T.DEVICE_DECISION, self._on_devices)
-        self.get_logger().info(f"policy: {self.params.algorithm}")
+        model = getattr(self.policy, "model_dir", None)
+        self.get_logger().info(f"policy: {self.params.algorithm}"
+                               + (f" (model {model})" if model else ""))
 
     def new_protocol(self, seed: int | None = None) -> PolicyProtocol:
         """A new world: the policy starts from its initial state, as at a run's start."""

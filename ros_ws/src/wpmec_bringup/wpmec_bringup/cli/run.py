@@ -92,12 +92,15 @@ def cmd_run(args) -> int:
     wall = time.perf_counter() - t0
     summary = summarize_envs(per_env)["per_env"][0]
     out.mkdir(parents=True, exist_ok=True)
-    doc = {"mode": "headless", "algorithm": args.algorithm, "slots": args.slots,
-           "wall_time_s": wall, "config": to_dict(cfg), "summary": summary,
+    model = getattr(policy, "model_dir", None)   # a learned UAV side: which weights ran
+    doc = {"mode": "headless", "algorithm": args.algorithm, "model_dir": model,
+           "slots": args.slots, "wall_time_s": wall, "config": to_dict(cfg), "summary": summary,
            "per_slot": per_env[0]}
     (out / "summary.json").write_text(json.dumps(doc, indent=1))
     print(format_summary(summary, f"wpmec run: {args.algorithm}, M={cfg.world.num_devices}, "
                          f"U={cfg.world.num_uavs}, APs={cfg.world.num_aps}, seed "
                          f"{cfg.world.seed}, {args.slots} slots (headless, {wall:.2f} s)"))
+    if model:
+        print(f"  model                      {model}")
     print(f"  written                    {out / 'summary.json'}")
     return 0

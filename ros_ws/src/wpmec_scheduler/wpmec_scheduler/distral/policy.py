@@ -33,10 +33,11 @@ class MuralPolicy:
     """Implements ``wpmec_scheduler.policy.UavPolicy`` with a ``DistralAgent``."""
 
     def __init__(self, agent: DistralAgent, hp: DistralConfig, mode: str = "greedy",
-                 name: str = "mural"):
+                 name: str = "mural", model_dir: str | None = None):
         if mode not in MODES:
             raise ValueError(f"mode {mode!r}: expected one of {', '.join(MODES)}")
         self.agent, self.hp, self.mode, self.name = agent, hp, mode, name
+        self.model_dir = model_dir   # where the weights came from (None: built in memory)
         self.rng = np.random.default_rng(0)
         self.noise: np.ndarray | None = None
         self.last_obs: np.ndarray | None = None       # (N, U, D) of the latest round
