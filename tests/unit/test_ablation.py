@@ -49,6 +49,15 @@ def test_tiny_ablation_trains_evaluates_and_writes_the_table(tmp_path):
     # a rerun trains nothing again and evaluates from its cache: the same document
     again = run_ablation(base, tmp_path / "abl", [0], [1000], 4, log=logs.append)
     assert again == doc
+    # rerunning some rows keeps the earlier run's other rows where they compare ...
+    one = run_ablation(base, tmp_path / "abl", [0], [1000], 4, only=["without-difference-reward"],
+                       log=logs.append)
+    assert one == doc
+    # ... and drops them where the evaluation differs
+    other = run_ablation(base, tmp_path / "abl", [0], [1001], 4,
+                         only=["without-difference-reward"], log=logs.append)
+    assert [r["variant"] for r in other["rows"]] == [BASE_NAME, "without difference reward"]
+    doc = run_ablation(base, tmp_path / "abl", [0], [1000], 4, log=logs.append)
     table = markdown(doc)
     assert table.count("\n| ") == 1 + len(names)      # header + one row per variant
     readme = tmp_path / "README.md"

@@ -17,7 +17,9 @@ def register(sub, name: str, help: str) -> None:
         description="Train every variant of the base model's switch set with one switch group "
         "back at the paper's value (and one with all of them off), with the same training seeds "
         "and budget; evaluate every seed's model on the held-out seeds and write OUT/ablation.md "
-        "and ablation.json. Resumable: seeds already trained with the same settings are kept.")
+        "and ablation.json. Resumable: seeds already trained with the same settings are kept, "
+        "and the rows of an earlier run in OUT that --only leaves out stay in the table when "
+        "they were made with the same base, training seeds and evaluation.")
     p.add_argument("--base", default=str(REPO_MODELS / "mural-default"), metavar="DIR",
                    help="the model whose hyperparameters are the switch set (default: %(default)s)")
     p.add_argument("--out", default="runs/ablation", metavar="DIR",

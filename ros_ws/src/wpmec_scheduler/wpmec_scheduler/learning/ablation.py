@@ -94,9 +94,12 @@ def run_ablation(base_model: Path, out: Path, training_seeds: list[int], eval_se
     cache_file = out / "evaluations.json"
     out.mkdir(parents=True, exist_ok=True)
     cache = json.loads(cache_file.read_text()) if cache_file.exists() else {}
+    kept = _earlier_rows(out / "ablation.json", base_model, training_seeds, eval_seeds, slots)
     rows = []
     for v in variants(base):
         if only and v.name != BASE_NAME and slug(v.name) not in only:
+            if v.name in kept:   # a row of an earlier run in this directory stays in the table
+                rows.append(kept[v.name])
             continue
         if v.name == BASE_NAME:
             dirs = seed_model_dirs(base_model)
@@ -131,6 +134,22 @@ def run_ablation(base_model: Path, out: Path, training_seeds: list[int], eval_se
     (out / "ablation.json").write_text(json.dumps(doc, indent=1) + "\n")
     (out / "ablation.md").write_text(markdown(doc) + "\n")
     return doc
+
+
+def _earlier_rows(path: Path, base_model: Path, training_seeds: list[int],
+                  eval_seeds: list[int], slots: int) -> dict:
+    """The rows of an earlier ``ablation.json`` by variant, where it was made with the same
+    base, training seeds and evaluation (else none: its numbers would not compare)."""
+    if not path.exists():
+        return {}
+    try:
+        doc = json.loads(path.read_text())
+        same = (Path(doc["base_model"]).resolve() == Path(base_model).resolve()
+                and doc["training_seeds"] == list(training_seeds)
+                and doc["eval_seeds"] == list(eval_seeds) and doc["slots"] == slots)
+        return {r["variant"]: r for r in doc["rows"]} if same else {}
+    except (ValueError, KeyError, TypeError):
+        return {}   # unreadable: the table is rebuilt from this run's rows
 
 
 def markdown(doc: dict) -> str:
