@@ -11,8 +11,8 @@ they apply from the next slot on. Every other parameter is read-only.
 The run: a new world gets a run id (random, 64 bits), kept in the checkpoint (a resumed
 simulator keeps it), announced on /wpmec/run at start and again, ended, after the last slot.
 The simulator then waits (``end_timeout`` at most) until every node that follows the run and
-is still reporting on /diagnostics has reported the end (``ended_run``; the recorder does once
-its bag has the last slot and is closed), writes the summary with every node's counters
+is still reporting on /diagnostics, and every recorder subscribed to the state, has reported
+the end (``ended_run``; the recorder does once its bag has the last slot and is closed), writes the summary with every node's counters
 (``nodes``), prints it and exits 0.
 """
 from __future__ import annotations
@@ -377,11 +377,20 @@ class SimulatorNode(WpmecNode):
                 self.nodes[status.name] = (health_from_status(status), time.monotonic())
 
     def _waiting_for(self) -> list[str]:
-        """The nodes that follow this run, still report, and have not reported its end."""
+        """The nodes that follow this run, still report, and have not reported its end; and
+        every recorder subscribed to the state that has not reported the end: a short run can
+        end before a recorder's first status (once a second) has come, and the recorder always
+        reports the end of the run it records."""
         now = time.monotonic()
-        return sorted(name for name, (c, seen) in self.nodes.items()
-                      if c.get("run_id") == self.run_id and c.get("ended_run") != self.run_id
-                      and c.get("message") != "exited" and now - seen < SILENT_S)
+        waiting = {name for name, (c, seen) in self.nodes.items()
+                   if c.get("run_id") == self.run_id and c.get("ended_run") != self.run_id
+                   and c.get("message") != "exited" and now - seen < SILENT_S}
+        for info in self.get_subscriptions_info_by_topic(T.STATE):
+            c, seen = self.nodes.get(info.node_name, ({}, now))
+            if _is_recorder(info.node_name) and c.get("ended_run") != self.run_id \
+                    and c.get("message") != "exited" and now - seen < SILENT_S:
+                waiting.add(info.node_name)   # never heard of yet, or still reporting
+        return sorted(waiting)
 
     # -- the main loop and exit -------------------------------------------------------------------
     def run(self, stop: StopRequest) -> None:
