@@ -12,8 +12,8 @@ The run: a new world gets a run id (random, 64 bits), kept in the checkpoint (a 
 simulator keeps it), announced on /wpmec/run at start and again, ended, after the last slot.
 The simulator then waits (``end_timeout`` at most) until every node that follows the run and
 is still reporting on /diagnostics, and every recorder subscribed to the state, has reported
-the end (``ended_run``; the recorder does once its bag has the last slot and is closed), writes the summary with every node's counters
-(``nodes``), prints it and exits 0.
+the end (``ended_run``; the recorder does once its bag has the last slot and is closed), writes
+the summary with every node's counters (``nodes``), prints it and exits 0.
 """
 from __future__ import annotations
 
@@ -382,15 +382,15 @@ class SimulatorNode(WpmecNode):
         end before a recorder's first status (once a second) has come, and the recorder always
         reports the end of the run it records."""
         now = time.monotonic()
-        waiting = {name for name, (c, seen) in self.nodes.items()
-                   if c.get("run_id") == self.run_id and c.get("ended_run") != self.run_id
-                   and c.get("message") != "exited" and now - seen < SILENT_S}
-        for info in self.get_subscriptions_info_by_topic(T.STATE):
-            c, seen = self.nodes.get(info.node_name, ({}, now))
-            if _is_recorder(info.node_name) and c.get("ended_run") != self.run_id \
-                    and c.get("message") != "exited" and now - seen < SILENT_S:
-                waiting.add(info.node_name)   # never heard of yet, or still reporting
-        return sorted(waiting)
+        recorders = {i.node_name for i in self.get_subscriptions_info_by_topic(T.STATE)
+                     if _is_recorder(i.node_name)}
+
+        def waits_for(name: str) -> bool:
+            c, seen = self.nodes.get(name, ({}, now))   # a recorder not heard of yet: seen now
+            return ((c.get("run_id") == self.run_id or name in recorders)
+                    and c.get("ended_run") != self.run_id and c.get("message") != "exited"
+                    and now - seen < SILENT_S)
+        return sorted(n for n in self.nodes.keys() | recorders if waits_for(n))
 
     # -- the main loop and exit -------------------------------------------------------------------
     def run(self, stop: StopRequest) -> None:
