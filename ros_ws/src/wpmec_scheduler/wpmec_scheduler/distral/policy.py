@@ -12,6 +12,12 @@ UAV's task policy pi_u = pi0^lambda exp(mu (Q_u - V_u)).
 - ``mode="greedy"`` (evaluation, the default): the mode argmax_a pi_u(a|s), deterministic.
   Sampling serves exploration; at mu = 5 and rewards of a few units per slot pi_u is still broad,
   and what the comparison asks is the policy's best action, not its exploration noise.
+
+A later round of a slot whose device decision (alpha, tau: all the observation reads of it) is
+the one of the round before gets the round before's answer without a forward pass: ``act`` is a
+function of the state, that decision, the slot's noise and the guide's actions, so the answer is
+the same bit for bit (in the default scenario round 2's alpha and tau equal round 1's in about
+99 % of slots, and a slot's second round is then free).
 """
 from __future__ import annotations
 
@@ -45,16 +51,29 @@ class MuralPolicy:
         self.last_logp: np.ndarray | None = None      # (N, U, 34) log pi_u of the latest round
         # (N, U) actions that replace the policy's where >= 0 (training's guide, guide.py)
         self.forced: np.ndarray | None = None
+        self._answered: tuple | None = None   # (state, slot, alpha, tau, forced) of last_*
+
+    def _repeats(self, state: ObservedState, devices: DeviceDecision, round_index: int) -> bool:
+        """Whether this round asks what the previous call answered (same slot, same inputs)."""
+        a = self._answered
+        return (a is not None and round_index > 1 and self.hp.others_beta != "round"
+                and a[0] is state and a[1] == state.slot
+                and np.array_equal(a[2], devices.alpha) and np.array_equal(a[3], devices.tau)
+                and (a[4] is None if self.forced is None
+                     else a[4] is not None and np.array_equal(a[4], self.forced)))
 
     def reset(self, num_envs: int, seed: int | None = None) -> None:
         self.rng = np.random.default_rng(0 if seed is None else seed)
         self.noise = None
+        self._answered = None
 
     def act(self, state: ObservedState, devices: DeviceDecision, cfg: WpmecConfig,
             round_index: int = 1) -> UavDecision:
         if state.uav_energy.shape[1] != self.agent.num_uavs:
             raise ValueError(f"this MURAL model was trained for U = {self.agent.num_uavs} UAVs, "
                              f"the scenario has U = {state.uav_energy.shape[1]}")
+        if self._repeats(state, devices, round_index):
+            return decode_actions(self.last_actions, state)
         n, u = state.uav_beta.shape
         if self.mode == "sample" and (round_index == 1 or self.noise is None
                                       or self.noise.shape != (n, u, NUM_ACTIONS)):
@@ -74,6 +93,8 @@ class MuralPolicy:
             if self.forced is not None:
                 actions = np.where(self.forced >= 0, self.forced, actions)
         self.last_obs, self.last_actions, self.last_logp = obs, actions, logp
+        self._answered = (state, state.slot, np.array(devices.alpha), np.array(devices.tau),
+                          None if self.forced is None else np.array(self.forced))
         return decode_actions(actions, state)
 
     def _log_policies(self, obs: np.ndarray) -> np.ndarray:
