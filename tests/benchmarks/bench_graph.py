@@ -10,7 +10,12 @@ recording) and
 reports slots/s after start-up, the mean decision latency and each node's peak RSS (VmHWM). In
 the same run it measures a bare relay of three rclpy processes passing a message of the state's
 size around the same hop sequence as one slot of the graph (state -> devices r1 -> uavs r1 ->
-devices r2 -> uavs r2): the bound that rclpy itself sets on this machine.
+devices r2 -> uavs r2): the bound that rclpy itself sets on this machine. And, in this process,
+the same algorithm and scenario headless (``rollout.run_headless``: the same slot core, no
+messages): the bound that the slot's own computation sets. A graph can be no faster than either;
+``relay + headless`` is the rate of a graph whose messages cost what the bare relay's do and
+whose nodes compute what the headless loop computes, one after the other, and the last column
+is the graph's rate against it.
 """
 from __future__ import annotations
 
@@ -24,6 +29,8 @@ import time
 from pathlib import Path
 
 from wpmec_bringup.graph import Graph, RunOptions
+from wpmec_scheduler.algorithms import make_algorithm
+from wpmec_scheduler.rollout import run_headless
 from wpmec_sim.config import make_config
 from wpmec_sim.node_main import EXECUTOR_ENV, EXECUTORS
 
@@ -37,10 +44,27 @@ def rss_peak_mb(pid: int) -> float:
     return float("nan")
 
 
-def run_graph(m: int, u: int, slots: int, domain: int, executor: str = "") -> dict:
-    cfg = make_config(overrides=[f"world.num_devices={m}", f"world.num_uavs={u}"])
+def scenario(m: int, u: int):
+    return make_config(overrides=[f"world.num_devices={m}", f"world.num_uavs={u}"])
+
+
+def run_headless_rate(m: int, u: int, slots: int, algorithm: str) -> float:
+    """Slots/s of the headless loop (decision and physics), after its first tenth."""
+    cfg = scenario(m, u)
+    policy, device_scheduler = make_algorithm(algorithm, cfg)
+    stamps: list[float] = []
+    run_headless(cfg, policy, device_scheduler, slots,
+                 on_slot=lambda t, _: stamps.append(time.perf_counter()))
+    steady = stamps[len(stamps) // 10:]
+    return (len(steady) - 1) / (steady[-1] - steady[0])
+
+
+def run_graph(m: int, u: int, slots: int, domain: int, executor: str = "",
+              algorithm: str = "mural") -> dict:
+    cfg = scenario(m, u)
     with tempfile.TemporaryDirectory() as d:
-        opt = RunOptions(slots=slots, summary_path=f"{d}/summary.json", visualization=False)
+        opt = RunOptions(algorithm=algorithm, slots=slots, summary_path=f"{d}/summary.json",
+                         visualization=False)
         env = {name: {EXECUTOR_ENV: executor} for name in ("simulator", "device_scheduler",
                                                             "policy")} if executor else None
         with Graph(cfg, opt, Path(d), domain, node_env=env) as g:
@@ -120,26 +144,32 @@ def main() -> None:
     ap.add_argument("--sizes", nargs="+", default=["40x4", "100x8"])
     ap.add_argument("--executors", nargs="+", default=["events"], choices=EXECUTORS,
                     help="the nodes' executors to run the graph with, one row each")
+    ap.add_argument("--algorithm", default="mural", help="the graph's and the headless loop's")
     ap.add_argument("--domain", type=int, default=60,
                     help="ROS_DOMAIN_ID of the first run; each further run takes the next")
     args = ap.parse_args()
-    print(f"machine: {os.cpu_count()} cores; load average {os.getloadavg()}")
+    print(f"machine: {os.cpu_count()} cores; load average {os.getloadavg()}; "
+          f"algorithm {args.algorithm}")
     print("| M | U | executor | graph slots/s | mean decision latency (ms) | bare relay slots/s "
-          "(5 hops) | graph / bare | misses | peak RSS MB (sim / sched / policy) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "(5 hops) | graph / bare | misses | peak RSS MB (sim / sched / policy) | headless "
+          "slots/s | relay + headless slots/s | graph / (relay + headless) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     domain = args.domain
     for size in args.sizes:
         m, u = map(int, size.split("x"))
         state_bytes = 36 * (m + u)  # the state table's row size times rows
         bare = run_relay(args.slots, state_bytes, domain)
+        headless = run_headless_rate(m, u, args.slots, args.algorithm)
+        both = 1.0 / (1.0 / bare + 1.0 / headless)
         for executor in args.executors:
             domain += 1
-            g = run_graph(m, u, args.slots, domain, executor)
+            g = run_graph(m, u, args.slots, domain, executor, args.algorithm)
             peaks = g["peak_rss_mb"]
             print(f"| {m} | {u} | {executor} | {g['slots_per_s']:.0f} | {g['latency_ms']:.2f} | "
                   f"{bare:.0f} | {g['slots_per_s'] / bare:.2f} | {g['misses']} | "
                   f"{peaks.get('simulator', 0):.0f} / {peaks.get('device_scheduler', 0):.0f} / "
-                  f"{peaks.get('policy', 0):.0f} |", flush=True)
+                  f"{peaks.get('policy', 0):.0f} | {headless:.0f} | {both:.0f} | "
+                  f"{g['slots_per_s'] / both:.2f} |", flush=True)
         domain += 1
     print(f"load average {os.getloadavg()} at the end")
 
