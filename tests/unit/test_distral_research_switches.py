@@ -237,6 +237,32 @@ def test_service_order_lets_the_best_placed_uav_decide_first():
         validate(DistralConfig(decision_order="service"))
 
 
+def test_battery_order_lets_the_fullest_uav_decide_first():
+    from wpmec_scheduler.distral.policy import decision_turns
+    from wpmec_sim.env import loiter_decision
+    cfg = WpmecConfig()
+    hp = DistralConfig(others_beta="sequential", decision_order="battery")
+    state, _, _, sched = _slot(cfg, [[0, 0, 0, 0]] * 2)
+    state.uav_energy[0] = [10.0, 80.0, 80.0, 300.0]   # a tie (1, 2) goes by index
+    state.uav_energy[1] = [300.0, 20.0, 200.0, 100.0]
+    turns = decision_turns(state, cfg, hp)
+    assert turns.tolist() == [[3, 1, 2, 0], [0, 2, 3, 1]]
+    torch.manual_seed(0)
+    policy = MuralPolicy(make_agent(4, hp), hp, mode="greedy")
+    devices = sched(state, plan_slot(state, loiter_decision(state), cfg), cfg)
+    decision = policy.act(state, devices, cfg, 1)
+    beta = decision.beta.astype(float)
+    for n in range(2):   # each UAV saw exactly the choices of the fuller ones
+        for k, who in enumerate(turns[n]):
+            before = set(turns[n][:k].tolist())
+            shown = np.array([beta[n, j] if j in before else state.uav_beta[n, j]
+                              for j in range(4)])[None]
+            undecided = np.array([j not in before for j in range(4)])
+            obs = encode(_row(state, n), _row(devices, n), cfg, hp, others_beta=shown,
+                         undecided=undecided)
+            assert np.array_equal(policy.last_obs[n, who], obs[0, who])
+
+
 def _row(batch, n):
     """Environment n of a batched state or device decision, as a batch of one."""
     return dataclasses.replace(batch, **{f.name: getattr(batch, f.name)[n:n + 1]

@@ -47,10 +47,11 @@ class DistralConfig:
                              "flag 0.5); not in the paper",
                              choices=("last_slot", "round", "sequential"))
     decision_order: str = param("index", "with others_beta=sequential, the order in which the "
-                                "UAVs decide inside a round: index (0, 1, ...) or service (the "
+                                "UAVs decide inside a round: index (0, 1, ...), service (the "
                                 "best placed first: highest mean uplink rate from its position, "
-                                "observation.service_quality); not in the paper",
-                                choices=("index", "service"))
+                                "observation.service_quality) or battery (the fullest first); "
+                                "not in the paper",
+                                choices=("index", "service", "battery"))
     service_features: bool = param(False, "append each UAV's service quality (the devices' "
                                    "mean uplink rate, as a fraction of the rate at zero "
                                    "distance) at each of its 17 move destinations, and the "

@@ -102,8 +102,8 @@ class MuralPolicy:
             return self.agent.log_policies(torch.from_numpy(obs)).numpy()
 
     def _sequential(self, state, devices, cfg, noise):
-        """The UAVs decide in turn, in index order or (``decision_order=service``) best placed
-        first; each one's observation shows the betas just chosen by those before it (present
+        """The UAVs decide in turn, in index order, best placed first or fullest first
+        (``decision_turns``); each one's observation shows the betas just chosen by those before it (present
         flag 1) and last slot's of the others (flag 0.5)."""
         n, u = state.uav_beta.shape
         shown = state.uav_beta.astype(np.float64)
@@ -135,10 +135,12 @@ class MuralPolicy:
 
 def decision_turns(state: ObservedState, cfg: WpmecConfig, hp: DistralConfig) -> np.ndarray:
     """(N, U): the UAV that decides k-th in each environment under ``hp.decision_order``: index
-    order, or the UAVs by their service quality at their positions, highest first (ties by index;
-    ``observation.service_quality``)."""
+    order, the UAVs by their service quality at their positions, highest first
+    (``observation.service_quality``), or by their energy, fullest first (ties by index)."""
     n, u = state.uav_beta.shape
     if hp.decision_order == "service":
         q = service_quality(state.device_xy, state.uav_xy, cfg)
         return np.argsort(-q, axis=1, kind="stable")
+    if hp.decision_order == "battery":   # the fullest can serve longest: let it claim first
+        return np.argsort(-state.uav_energy, axis=1, kind="stable")
     return np.broadcast_to(np.arange(u), (n, u))
