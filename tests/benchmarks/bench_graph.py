@@ -38,7 +38,12 @@ HOPS = 5  # greedy converges at round 2: state, devices r1, uavs r1, devices r2,
 
 
 def rss_peak_mb(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+    """VmHWM of a process; nan once it has exited (a zombie's status has no VmHWM)."""
+    try:
+        lines = Path(f"/proc/{pid}/status").read_text().splitlines()
+    except OSError:
+        return float("nan")
+    for line in lines:
         if line.startswith("VmHWM:"):
             return int(line.split()[1]) / 1024
     return float("nan")
@@ -72,8 +77,9 @@ def run_graph(m: int, u: int, slots: int, domain: int, executor: str = "",
             peaks = {}
             while g.procs["simulator"].poll() is None:
                 for n, p in g.procs.items():
-                    if p.poll() is None:
-                        peaks[n] = rss_peak_mb(p.pid)
+                    peak = rss_peak_mb(p.pid) if p.poll() is None else float("nan")
+                    if peak == peak:   # keep the last read taken while it ran
+                        peaks[n] = peak
                 time.sleep(0.1)
         doc = json.loads(Path(f"{d}/summary.json").read_text())
     lat = [s["decision_latency_s"] for s in doc["per_slot"]]
