@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import subprocess
 import sys
@@ -77,9 +78,10 @@ def run_graph(m: int, u: int, slots: int, domain: int, executor: str = "",
             peaks = {}
             while g.procs["simulator"].poll() is None:
                 for n, p in g.procs.items():
-                    peak = rss_peak_mb(p.pid) if p.poll() is None else float("nan")
-                    if peak == peak:   # keep the last read taken while it ran
-                        peaks[n] = peak
+                    if p.poll() is None:   # keep the last read taken while it ran
+                        peak = rss_peak_mb(p.pid)
+                        if not math.isnan(peak):
+                            peaks[n] = peak
                 time.sleep(0.1)
         doc = json.loads(Path(f"{d}/summary.json").read_text())
     lat = [s["decision_latency_s"] for s in doc["per_slot"]]

@@ -207,7 +207,6 @@ def test_tiny_run_sets_the_scheduled_rate_on_every_optimizer():
 def test_service_order_lets_the_best_placed_uav_decide_first():
     from wpmec_scheduler.distral.observation import service_quality
     from wpmec_scheduler.distral.policy import decision_turns
-    from wpmec_sim.env import loiter_decision
     cfg = WpmecConfig()
     hp = DistralConfig(others_beta="sequential", decision_order="service")
     state, _, _, sched = _slot(cfg, [[0, 0, 0, 0]] * 2)
@@ -216,20 +215,7 @@ def test_service_order_lets_the_best_placed_uav_decide_first():
     for n in range(2):
         assert list(turns[n]) == sorted(range(4), key=lambda j: -q[n, j])
     assert not np.array_equal(turns[0], np.arange(4)) or not np.array_equal(turns[1], np.arange(4))
-    torch.manual_seed(0)
-    policy = MuralPolicy(make_agent(4, hp), hp, mode="greedy")
-    devices = sched(state, plan_slot(state, loiter_decision(state), cfg), cfg)
-    decision = policy.act(state, devices, cfg, 1)
-    beta = decision.beta.astype(float)
-    for n in range(2):
-        for k, who in enumerate(turns[n]):
-            before = set(turns[n][:k].tolist())
-            shown = np.array([beta[n, j] if j in before else state.uav_beta[n, j]
-                              for j in range(4)])[None]
-            undecided = np.array([[j not in before for j in range(4)]])
-            obs = encode(_row(state, n), _row(devices, n), cfg, hp, others_beta=shown,
-                         undecided=undecided[0])
-            assert np.array_equal(policy.last_obs[n, who], obs[0, who])
+    _assert_each_uav_saw_the_choices_before_it(state, sched, cfg, hp, turns)
     # the order is a switch of the sequential decisions only
     import pytest
     from wpmec_sim.config import ConfigError, validate
@@ -239,7 +225,6 @@ def test_service_order_lets_the_best_placed_uav_decide_first():
 
 def test_battery_order_lets_the_fullest_uav_decide_first():
     from wpmec_scheduler.distral.policy import decision_turns
-    from wpmec_sim.env import loiter_decision
     cfg = WpmecConfig()
     hp = DistralConfig(others_beta="sequential", decision_order="battery")
     state, _, _, sched = _slot(cfg, [[0, 0, 0, 0]] * 2)
@@ -247,12 +232,18 @@ def test_battery_order_lets_the_fullest_uav_decide_first():
     state.uav_energy[1] = [300.0, 20.0, 200.0, 100.0]
     turns = decision_turns(state, cfg, hp)
     assert turns.tolist() == [[3, 1, 2, 0], [0, 2, 3, 1]]
+    _assert_each_uav_saw_the_choices_before_it(state, sched, cfg, hp, turns)
+
+
+def _assert_each_uav_saw_the_choices_before_it(state, sched, cfg, hp, turns):
+    """A greedy MuralPolicy acting on ``state``: the observation of the UAV deciding k-th in
+    ``turns`` shows the betas chosen by the k before it and last slot's of the others."""
+    from wpmec_sim.env import loiter_decision
     torch.manual_seed(0)
     policy = MuralPolicy(make_agent(4, hp), hp, mode="greedy")
     devices = sched(state, plan_slot(state, loiter_decision(state), cfg), cfg)
-    decision = policy.act(state, devices, cfg, 1)
-    beta = decision.beta.astype(float)
-    for n in range(2):   # each UAV saw exactly the choices of the fuller ones
+    beta = policy.act(state, devices, cfg, 1).beta.astype(float)
+    for n in range(len(turns)):
         for k, who in enumerate(turns[n]):
             before = set(turns[n][:k].tolist())
             shown = np.array([beta[n, j] if j in before else state.uav_beta[n, j]

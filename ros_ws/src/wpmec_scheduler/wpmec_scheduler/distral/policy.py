@@ -103,8 +103,8 @@ class MuralPolicy:
 
     def _sequential(self, state, devices, cfg, noise):
         """The UAVs decide in turn, in index order, best placed first or fullest first
-        (``decision_turns``); each one's observation shows the betas just chosen by those before it (present
-        flag 1) and last slot's of the others (flag 0.5)."""
+        (``decision_turns``); each one's observation shows the betas just chosen by those
+        before it (present flag 1) and last slot's of the others (flag 0.5)."""
         n, u = state.uav_beta.shape
         shown = state.uav_beta.astype(np.float64)
         rows = np.arange(n)
