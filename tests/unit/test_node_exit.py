@@ -5,7 +5,7 @@ import subprocess
 import sys
 import time
 
-from wpmec_sim.node_main import EXIT_GRACE_S
+from wpmec_sim.node_main import EXIT_BACKSTOP_S, EXIT_GRACE_S
 
 SCRIPT = r"""
 import sys, time
@@ -28,6 +28,13 @@ elif mode == "stuck_teardown":
     stop.exit_code = 0            # the node's work is done
     stop.teardown()
     time.sleep(60)                # the middleware's teardown hangs
+elif mode == "stuck_teardown_in_c":
+    import ctypes
+    stop.requested.wait(30)
+    stop.left_loop()
+    stop.exit_code = 0
+    stop.teardown()
+    ctypes.PyDLL(None).sleep(60)  # hangs in C holding the GIL, as rclpy's destroy calls do
 """.replace("EXIT_AFTER", str(EXIT_GRACE_S + 1))
 
 
@@ -64,6 +71,21 @@ def test_a_hung_teardown_after_the_work_ends_with_0():
     assert code == 0, err
     assert "the middleware teardown did not finish" in err
     assert EXIT_GRACE_S <= took < EXIT_GRACE_S + 5
+
+
+def test_a_teardown_hung_in_c_with_the_gil_ends_with_0():
+    # the Python timer cannot run; the kernel timer ends the process with the same code
+    code, took, _, err = run("stuck_teardown_in_c", signal.SIGTERM)
+    assert code == 0, err
+    assert EXIT_GRACE_S + EXIT_BACKSTOP_S <= took < EXIT_GRACE_S + EXIT_BACKSTOP_S + 5
+
+
+def test_exit_timer_ends_the_process_with_its_code_unless_cancelled():
+    script = ("import time; from wpmec_sim.node_main import ExitTimer\n"
+              "kept = ExitTimer(0.2, 0); kept.cancel(); time.sleep(0.5); print('alive', flush=True)\n"
+              "fired = ExitTimer(0.2, 7); assert fired.armed; time.sleep(30)\n")
+    p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=20)
+    assert p.returncode == 7 and p.stdout == "alive\n", (p.returncode, p.stdout, p.stderr)
 
 
 def test_counting_publisher_and_the_exit_report(capsys):

@@ -9,6 +9,10 @@ does not notice the signal within ``EXIT_GRACE_S`` ends the process with 1, and 
 the report) that does not finish within ``EXIT_GRACE_S`` ends it with the exit code it would have
 had. (Seen a few times in the test suite: Fast DDS 2.14 waiting in
 ``DomainParticipant::set_listener`` while rmw destroys the participant, for more than 10 s.)
+rclpy holds the GIL in those calls (``destroy_node`` waits in ``rcl_node_fini`` with it), so a
+Python timer cannot fire while they hang: each clock is also a kernel timer (``ExitTimer``) whose
+expiry calls the C library's ``_exit`` on a thread of its own, ``EXIT_BACKSTOP_S`` after the
+Python timer, which ends a process stuck in C, and in the interpreter's finalization, too.
 
 Health and the run: every node publishes its counters on /diagnostics (``publish_health``,
 once a second of steady time, so also before the run's /clock starts, when a run ends and at
@@ -25,6 +29,8 @@ selects the Python one, for comparison (``tests/benchmarks/bench_graph.py --exec
 """
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import os
 import signal
 import sys
@@ -53,6 +59,7 @@ from .ros_params import declare_dataclass, read_dataclass
 
 POLL_S = 0.1          # how often the main loop looks at the stop request when idle
 EXIT_GRACE_S = 5.0    # the longest the loop may take to notice a stop, or the teardown to finish
+EXIT_BACKSTOP_S = 1.0  # after the grace: the kernel timer, for a hang that holds the GIL
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 HEALTH_PERIOD_S = 1.0  # how often a node publishes its counters on /diagnostics
 HEALTH_FLUSH_S = 0.5   # the longest a node waits for its last status to be acknowledged
@@ -65,6 +72,80 @@ class FollowerParams:
     """What a node that follows the run (/wpmec/run) does when the run ends."""
     stay_up: bool = param(False, "stay up when the run ends and start over on the simulator's "
                           "next world (a new run id); false: exit 0 when the run ends")
+
+
+class _Sigval(ctypes.Union):
+    _fields_ = [("sival_int", ctypes.c_int), ("sival_ptr", ctypes.c_void_p)]
+
+
+class _SigevThread(ctypes.Structure):
+    _fields_ = [("function", ctypes.c_void_p), ("attributes", ctypes.c_void_p)]
+
+
+class _SigevUnion(ctypes.Union):
+    _fields_ = [("pad", ctypes.c_int * 12), ("thread", _SigevThread)]
+
+
+class _Sigevent(ctypes.Structure):
+    """Linux's struct sigevent (64 bytes: the union is padded to 12 ints)."""
+    _fields_ = [("value", _Sigval), ("signo", ctypes.c_int), ("notify", ctypes.c_int),
+                ("un", _SigevUnion)]
+
+
+class _Timespec(ctypes.Structure):
+    _fields_ = [("tv_sec", ctypes.c_long), ("tv_nsec", ctypes.c_long)]
+
+
+class _Itimerspec(ctypes.Structure):
+    _fields_ = [("interval", _Timespec), ("value", _Timespec)]
+
+
+_SIGEV_THREAD, _CLOCK_MONOTONIC = 2, 1
+
+
+def _libc_timers():
+    """(timer_create, timer_settime, the address of _exit), or None where the C library has no
+    POSIX timers (glibc before 2.34 keeps them in librt)."""
+    for name in (None, ctypes.util.find_library("rt")):
+        try:
+            lib = ctypes.CDLL(name, use_errno=True)
+            create, settime = lib.timer_create, lib.timer_settime
+            exit_address = ctypes.cast(ctypes.CDLL(None)._exit, ctypes.c_void_p).value
+        except (OSError, AttributeError, TypeError):
+            continue
+        create.argtypes = [ctypes.c_int, ctypes.POINTER(_Sigevent), ctypes.POINTER(ctypes.c_void_p)]
+        settime.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.POINTER(_Itimerspec),
+                            ctypes.c_void_p]
+        return create, settime, exit_address
+    return None
+
+
+class ExitTimer:
+    """A kernel timer that ends the process with ``code`` after ``seconds``, without the GIL:
+    at its expiry the C library starts a thread that calls ``_exit(code)`` (SIGEV_THREAD, the
+    code passed as the sigval). Nothing is flushed then: print before arming it. ``cancel``
+    disarms it. Where POSIX timers are missing it does nothing (``armed`` is false)."""
+
+    def __init__(self, seconds: float, code: int):
+        self.armed = False
+        self._timer = ctypes.c_void_p()
+        libc = _libc_timers()
+        if libc is None:
+            return
+        create, self._settime, exit_address = libc
+        event = _Sigevent(notify=_SIGEV_THREAD)
+        event.value.sival_int = code
+        event.un.thread.function = exit_address
+        if create(_CLOCK_MONOTONIC, ctypes.byref(event), ctypes.byref(self._timer)) != 0:
+            return
+        whole = int(seconds)
+        spec = _Itimerspec(value=_Timespec(whole, int((seconds - whole) * 1e9)))
+        self.armed = self._settime(self._timer, 0, ctypes.byref(spec), None) == 0
+
+    def cancel(self) -> None:
+        if self.armed:
+            self._settime(self._timer, 0, ctypes.byref(_Itimerspec()), None)
+            self.armed = False
 
 
 class StopRequest:
@@ -80,6 +161,7 @@ class StopRequest:
         self.exit_code = 1          # what a forced exit returns; run_node sets it as it goes
         self._lock = threading.Lock()
         self._timer: threading.Timer | None = None
+        self._backstop: ExitTimer | None = None
         self._loop_left = False
         for sig in STOP_SIGNALS:
             signal.signal(sig, lambda *_: self.requested.set())
@@ -105,7 +187,8 @@ class StopRequest:
             self._loop_left = True
             if self._timer is not None:
                 self._timer.cancel()
-                self._timer = None
+                self._backstop.cancel()
+                self._timer = self._backstop = None
 
     def teardown(self) -> None:
         """The node's work is done; the destruction of the node and context is timed. A stop
@@ -123,6 +206,8 @@ class StopRequest:
             self._timer = threading.Timer(EXIT_GRACE_S, self._force_exit, (what,))
             self._timer.daemon = True
             self._timer.start()
+            # silent, for when the Python timer cannot run (a hang in C that holds the GIL)
+            self._backstop = ExitTimer(EXIT_GRACE_S + EXIT_BACKSTOP_S, self.exit_code)
 
     def _force_exit(self, what: str) -> None:
         print(f"[{self.name}] {what} within {EXIT_GRACE_S:.0f} s; exiting with {self.exit_code}",
@@ -339,10 +424,10 @@ def run_node(factory: Callable[[], WpmecNode], name: str, args=None) -> None:
                 print(f"{name}: {exc}", file=sys.stderr)
                 code = 1
             report_exit(node)
-            node.publish_health("exited")
         stop.exit_code = 1 if code is None else code
         stop.teardown()
         if node is not None:
+            node.publish_health("exited")
             node.destroy_node()
         rclpy.try_shutdown()
     if code:
