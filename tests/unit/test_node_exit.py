@@ -82,7 +82,8 @@ def test_a_teardown_hung_in_c_with_the_gil_ends_with_0():
 
 def test_exit_timer_ends_the_process_with_its_code_unless_cancelled():
     script = ("import time; from wpmec_sim.node_main import ExitTimer\n"
-              "kept = ExitTimer(0.2, 0); kept.cancel(); time.sleep(0.5); print('alive', flush=True)\n"
+              "kept = ExitTimer(0.2, 0); kept.cancel(); time.sleep(0.5)\n"
+              "print('alive', flush=True)\n"
               "fired = ExitTimer(0.2, 7); assert fired.armed; time.sleep(30)\n")
     p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=20)
     assert p.returncode == 7 and p.stdout == "alive\n", (p.returncode, p.stdout, p.stderr)
