@@ -11,6 +11,7 @@ import argparse
 import importlib
 import sys
 
+from wpmec_sim import kernels
 from wpmec_sim.config import ConfigError
 
 #: command -> (module of this package, one-line help)
@@ -47,6 +48,8 @@ def main(argv: list[str] | None = None) -> int:
     command = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser({command} & set(COMMANDS))
     args = parser.parse_args(argv)
+    # before anything computes: numpy reads its kernel settings when it is imported
+    kernels.reexec(getattr(args, "cpu_kernels", "native"), argv, __name__)
     if getattr(args, "slots", 1) is not None and getattr(args, "slots", 1) < 1:
         parser.error(f"--slots = {args.slots}: must be at least 1")
     try:

@@ -9,6 +9,7 @@ from wpmec_scheduler.models import REPO_MODELS
 from wpmec_scheduler.policy import single_thread_inference
 
 from ..readme_blocks import replace_block
+from .common import add_cpu_kernels_option
 
 
 def register(sub, name: str, help: str) -> None:
@@ -20,6 +21,7 @@ def register(sub, name: str, help: str) -> None:
         "and ablation.json. Resumable: seeds already trained with the same settings are kept, "
         "and the rows of an earlier run in OUT that --only leaves out stay in the table when "
         "they were made with the same base, training seeds and evaluation.")
+    add_cpu_kernels_option(p)
     p.add_argument("--base", default=str(REPO_MODELS / "mural-default"), metavar="DIR",
                    help="the model whose hyperparameters are the switch set (default: %(default)s)")
     p.add_argument("--out", default="runs/ablation", metavar="DIR",

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from wpmec_sim import kernels
 from wpmec_sim.config import WpmecConfig, load_config
 
 #: shortcut option -> scenario key (``wpmec run --devices 60``, ``ros2 launch ... devices:=60``)
@@ -29,6 +30,15 @@ def add_scenario_options(p: argparse.ArgumentParser) -> None:
     for opt in SCENARIO_SHORTCUTS:
         metavar, text = _SHORTCUT_HELP[opt]
         g.add_argument(f"--{opt}", type=int, metavar=metavar, help=text)
+
+
+def add_cpu_kernels_option(p: argparse.ArgumentParser) -> None:
+    """--cpu-kernels, for the commands whose floats a card or a results table records (main()
+    starts the process over with the kernels' environment: wpmec_sim/kernels.py)."""
+    p.add_argument("--cpu-kernels", choices=kernels.KERNELS, default="native",
+                   help="SIMD kernels of numpy and torch: native (what the CPU offers, default) "
+                   "or avx2 (an AVX-512 machine computes the AVX2 machines' floats, byte for "
+                   "byte; a card records it)")
 
 
 def scenario_overrides(overrides: list[str], shortcuts: dict) -> list[str]:

@@ -14,7 +14,7 @@ from wpmec_sim.config import load_config
 from .. import experiments
 from ..experiments import (FULL, QUICK, aggregate, convergence, markdown, plot, run_sweeps,
                            through_graph_check, time_per_slot, update_readme, write_csv)
-from .common import progress
+from .common import add_cpu_kernels_option, progress
 
 
 def cmd_experiments(args) -> int:
@@ -70,6 +70,7 @@ def cmd_experiments(args) -> int:
 
 def register(sub, name: str, help: str) -> None:
     p = sub.add_parser(name, help=help, description=experiments.__doc__.split("\n\n")[0])
+    add_cpu_kernels_option(p)
     p.add_argument("--quick", action="store_true",
                    help="small version: 2 values per sweep, 2 seeds, 50 slots (under 2 minutes)")
     p.add_argument("--algorithms", nargs="+", metavar="NAME", help="default: all of them")

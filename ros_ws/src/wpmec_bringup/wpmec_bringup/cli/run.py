@@ -13,7 +13,8 @@ from wpmec_sim.metrics import format_summary
 
 from ..graph import RunOptions
 from ..run import run_graph
-from .common import add_scenario_options, progress, run_dir, scenario_from_args
+from .common import (add_cpu_kernels_option, add_scenario_options, progress, run_dir,
+                     scenario_from_args)
 
 
 def register(sub, name: str, help: str) -> None:
@@ -21,6 +22,7 @@ def register(sub, name: str, help: str) -> None:
                        description="Run a scenario for --slots slots and write "
                        "runs/<name>/summary.json (the summary and the per-slot metrics).")
     add_scenario_options(r)
+    add_cpu_kernels_option(r)
     r.add_argument("--algorithm", default="mural", choices=algorithm_names(),
                    help="UAV policy and device side (default: %(default)s)")
     r.add_argument("--model", metavar="DIR", help="model directory for a learned algorithm")

@@ -12,7 +12,7 @@ from wpmec_scheduler.algorithms import TRAINABLE
 from wpmec_scheduler.distral.config import DistralConfig
 from wpmec_sim.config import describe, from_dict, validate
 
-from .common import add_scenario_options, scenario_from_args
+from .common import add_cpu_kernels_option, add_scenario_options, scenario_from_args
 
 
 def register(sub, name: str, help: str) -> None:
@@ -23,6 +23,7 @@ def register(sub, name: str, help: str) -> None:
         "DIR/weights.pt, card.json, training_log.csv and training_curve.png. The scenario seed "
         "(--seed) seeds everything: same options, same weights.")
     add_scenario_options(p)
+    add_cpu_kernels_option(p)
     p.add_argument("--out", metavar="DIR", help="model directory to write (default: "
                    "runs/train-mural-u<U>-s<seed>)")
     p.add_argument("--algorithm", choices=TRAINABLE, default="mural",

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from wpmec_sim import kernels
 from wpmec_sim.config import WpmecConfig, flatten
 
 from ..distral.config import DistralConfig
@@ -85,7 +86,8 @@ def versions() -> dict:
     import matplotlib
     out = {"python": platform.python_version(), "torch": torch.__version__,
            "numpy": np.__version__, "matplotlib": matplotlib.__version__,
-           "platform": platform.platform(), "cpu": cpu_numerics()}
+           "platform": platform.platform(), "cpu": cpu_numerics(),
+           "cpu_kernels": kernels.active()}
     here = Path(__file__).resolve().parents[3]   # ros_ws/src: the four packages
     try:
         out["git_commit"] = _git(["rev-parse", "HEAD"], here) or None
@@ -113,8 +115,10 @@ def cpu_numerics() -> dict:
         from numpy._core._multiarray_umath import __cpu_features__ as features
     except ImportError:     # numpy < 2
         from numpy.core._multiarray_umath import __cpu_features__ as features
-    simd = [f for f in ("AVX512_SPR", "AVX512_ICL", "AVX512_SKX", "AVX512F", "AVX2", "SSE42",
-                        "ASIMD") if features.get(f)]
+    # AVX512_SKX and up are numpy's AVX-512 dispatch levels; with them switched off
+    # (kernels.py) AVX512F may still read true while numpy computes with AVX2
+    simd = [f for f in ("AVX512_SPR", "AVX512_ICL", "AVX512_SKX", "AVX2", "SSE42", "ASIMD")
+            if features.get(f)]
     return {"model": model, "torch_capability": torch.backends.cpu.get_cpu_capability(),
             "numpy_simd": simd[0] if simd else "baseline"}
 
@@ -127,6 +131,8 @@ def _git(args: list[str], cwd: Path) -> str:
 def train_command(cfg: WpmecConfig, hp: DistralConfig, algorithm: str = "mural") -> str:
     """The ``wpmec train`` options that differ from the defaults (to reproduce this model)."""
     parts = ["wpmec train"] + ([f"--algorithm {algorithm}"] if algorithm != "mural" else [])
+    if kernels.active() != "native":
+        parts.append(f"--cpu-kernels {kernels.active()}")
     base = flatten(WpmecConfig())
     for k, v in flatten(cfg).items():
         if v != base[k]:

@@ -1,0 +1,52 @@
+"""--cpu-kernels avx2: a machine with AVX-512 trains the AVX2 machines' weights (wpmec_sim.kernels).
+"""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from wpmec_scheduler.learning.card import cpu_numerics
+from wpmec_sim import kernels
+
+FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "tiny_training_digests.json"
+# test_training_reproducible.py's CFG and TINY, as `wpmec train` options
+TINY = ["--set", "world.num_devices=6", "--set", "world.num_uavs=2", "--set", "world.num_aps=2",
+        "--hidden", "16", "--layers", "1", "--episodes", "4", "--num-envs", "2", "--slots", "10",
+        "--learning-starts", "8", "--batch-size", "8", "--buffer-size", "200", "--eval-seeds",
+        "1", "--eval-slots", "5", "--validate-every", "1", "--validate-seeds", "1", "--no-eval",
+        "--quiet"]
+
+
+def test_the_kinds_and_their_environment():
+    assert kernels.active({}) == "native"
+    env = kernels.environment("avx2", {"PATH": "/bin"})
+    assert env["PATH"] == "/bin" and kernels.active(env) == "avx2"
+    assert kernels.active({**env, "ATEN_CPU_CAPABILITY": "avx512"}) == "native"  # all or none
+    assert kernels.environment("native", {"PATH": "/bin"}) == {"PATH": "/bin"}
+    with pytest.raises(ValueError, match="'sse' is not one of native, avx2"):
+        kernels.check("sse")
+
+
+def test_native_does_not_start_over():
+    kernels.reexec("native", ["train"], "wpmec_bringup.cli")   # returns: nothing to change
+
+
+def test_train_with_avx2_kernels_gives_the_avx2_digest_and_says_so(tmp_path):
+    here = cpu_numerics()["model"]
+    expected = [m["digests"]["mural"] for m in json.loads(FIXTURE.read_text())["machines"]
+                if m["cpu"]["model"] == here and m["cpu"]["torch_capability"] == "AVX2"]
+    if not expected or "avx2" not in Path("/proc/cpuinfo").read_text():
+        pytest.skip(f"the fixture holds no AVX2 digest written on this CPU model ({here})")
+    out = tmp_path / "model"
+    p = subprocess.run([sys.executable, "-m", "wpmec_bringup.cli", "train", "--cpu-kernels",
+                        "avx2", *TINY, "--out", str(out)], capture_output=True, text=True,
+                       timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    card = json.loads((out / "card.json").read_text())
+    assert card["versions"]["cpu_kernels"] == "avx2"
+    assert card["versions"]["cpu"]["torch_capability"] == "AVX2"
+    assert card["versions"]["cpu"]["numpy_simd"] == "AVX2"
+    assert card["command"].startswith("wpmec train --cpu-kernels avx2 ")
+    assert card["weights_digest"] in expected
