@@ -21,6 +21,8 @@ the same bit for bit (in the default scenario round 2's alpha and tau equal roun
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 import torch
 
@@ -33,6 +35,16 @@ from .config import DistralConfig
 from .observation import encode, encode_with_order, service_quality, show_others
 
 MODES = ("greedy", "sample")
+
+
+class _Question(NamedTuple):
+    """What a round asked the policy (copies of the arrays): a later round that asks the same is
+    answered with the same actions, without a forward pass."""
+    state: ObservedState
+    slot: int
+    alpha: np.ndarray
+    tau: np.ndarray
+    forced: np.ndarray | None
 
 
 class MuralPolicy:
@@ -51,16 +63,16 @@ class MuralPolicy:
         self.last_logp: np.ndarray | None = None      # (N, U, 34) log pi_u of the latest round
         # (N, U) actions that replace the policy's where >= 0 (training's guide, guide.py)
         self.forced: np.ndarray | None = None
-        self._answered: tuple | None = None   # (state, slot, alpha, tau, forced) of last_*
+        self._answered: _Question | None = None   # what last_* answer
 
     def _repeats(self, state: ObservedState, devices: DeviceDecision, round_index: int) -> bool:
         """Whether this round asks what the previous call answered (same slot, same inputs)."""
         a = self._answered
         return (a is not None and round_index > 1 and self.hp.others_beta != "round"
-                and a[0] is state and a[1] == state.slot
-                and np.array_equal(a[2], devices.alpha) and np.array_equal(a[3], devices.tau)
-                and (a[4] is None if self.forced is None
-                     else a[4] is not None and np.array_equal(a[4], self.forced)))
+                and a.state is state and a.slot == state.slot
+                and np.array_equal(a.alpha, devices.alpha) and np.array_equal(a.tau, devices.tau)
+                and (a.forced is None if self.forced is None
+                     else a.forced is not None and np.array_equal(a.forced, self.forced)))
 
     def reset(self, num_envs: int, seed: int | None = None) -> None:
         self.rng = np.random.default_rng(0 if seed is None else seed)
@@ -93,8 +105,9 @@ class MuralPolicy:
             if self.forced is not None:
                 actions = np.where(self.forced >= 0, self.forced, actions)
         self.last_obs, self.last_actions, self.last_logp = obs, actions, logp
-        self._answered = (state, state.slot, np.array(devices.alpha), np.array(devices.tau),
-                          None if self.forced is None else np.array(self.forced))
+        self._answered = _Question(state, state.slot, np.array(devices.alpha),
+                                   np.array(devices.tau),
+                                   None if self.forced is None else np.array(self.forced))
         return decode_actions(actions, state)
 
     def _log_policies(self, obs: np.ndarray) -> np.ndarray:
