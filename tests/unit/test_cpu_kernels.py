@@ -33,6 +33,17 @@ def test_native_does_not_start_over():
     kernels.reexec("native", ["train"], "wpmec_bringup.cli")   # returns: nothing to change
 
 
+def test_main_called_from_python_does_not_replace_its_caller(capsys, monkeypatch):
+    from wpmec_bringup.cli import main
+    monkeypatch.setattr(kernels.os, "execve", lambda *a: pytest.fail("the caller was replaced"))
+    monkeypatch.delenv("ATEN_CPU_CAPABILITY", raising=False)   # (not already avx2 here)
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--cpu-kernels", "avx2", "--out", "unused"])
+    assert exc.value.code == 2
+    assert "--cpu-kernels avx2: the kernels are set when a process starts" in \
+        capsys.readouterr().err
+
+
 def test_train_with_avx2_kernels_gives_the_avx2_digest_and_says_so(tmp_path):
     here = cpu_numerics()["model"]
     expected = [m["digests"]["mural"] for m in json.loads(FIXTURE.read_text())["machines"]

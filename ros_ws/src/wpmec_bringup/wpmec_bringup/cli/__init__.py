@@ -44,12 +44,20 @@ def build_parser(only: set[str] | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from_command_line = argv is None
     argv = sys.argv[1:] if argv is None else list(argv)
     command = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser({command} & set(COMMANDS))
     args = parser.parse_args(argv)
-    # before anything computes: numpy reads its kernel settings when it is imported
-    kernels.reexec(getattr(args, "cpu_kernels", "native"), argv, __name__)
+    # before anything computes: numpy reads its kernel settings when it is imported, so the
+    # process starts over with them (not a caller's process: main(argv) from Python)
+    kind = getattr(args, "cpu_kernels", "native")
+    if kind != "native" and kernels.active() != kind:
+        if not from_command_line:
+            parser.error(f"--cpu-kernels {kind}: the kernels are set when a process starts; "
+                         "run wpmec as a command, or set wpmec_sim.kernels.LIBRARY_ENV's "
+                         "variables before Python starts")
+        kernels.reexec(kind, argv, __name__)
     if getattr(args, "slots", 1) is not None and getattr(args, "slots", 1) < 1:
         parser.error(f"--slots = {args.slots}: must be at least 1")
     try:
