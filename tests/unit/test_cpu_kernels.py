@@ -29,6 +29,13 @@ def test_the_kinds_and_their_environment():
         kernels.check("sse")
 
 
+def test_avx2_needs_a_cpu_with_it():
+    assert kernels.unavailable("native", "") is None
+    assert kernels.unavailable("avx2", "flags\t: fpu sse2 avx avx2 fma\n") is None
+    assert kernels.unavailable("avx2", "flags\t: fpu sse2 avx\n") == "the CPU lacks avx2, fma"
+    assert kernels.unavailable("avx2", "Features\t: fp asimd\n") == "the CPU lacks avx2, fma"
+
+
 def test_native_does_not_start_over():
     kernels.reexec("native", ["train"], "wpmec_bringup.cli")   # returns: nothing to change
 
@@ -37,6 +44,7 @@ def test_main_called_from_python_does_not_replace_its_caller(capsys, monkeypatch
     from wpmec_bringup.cli import main
     monkeypatch.setattr(kernels.os, "execve", lambda *a: pytest.fail("the caller was replaced"))
     monkeypatch.delenv("ATEN_CPU_CAPABILITY", raising=False)   # (not already avx2 here)
+    monkeypatch.setattr(kernels, "unavailable", lambda kind: None)   # (any CPU)
     with pytest.raises(SystemExit) as exc:
         main(["train", "--cpu-kernels", "avx2", "--out", "unused"])
     assert exc.value.code == 2
@@ -48,7 +56,7 @@ def test_train_with_avx2_kernels_gives_the_avx2_digest_and_says_so(tmp_path):
     here = cpu_numerics()["model"]
     expected = [m["digests"]["mural"] for m in json.loads(FIXTURE.read_text())["machines"]
                 if m["cpu"]["model"] == here and m["cpu"]["torch_capability"] == "AVX2"]
-    if not expected or "avx2" not in Path("/proc/cpuinfo").read_text():
+    if not expected or kernels.unavailable("avx2"):
         pytest.skip(f"the fixture holds no AVX2 digest written on this CPU model ({here})")
     out = tmp_path / "model"
     p = subprocess.run([sys.executable, "-m", "wpmec_bringup.cli", "train", "--cpu-kernels",

@@ -35,6 +35,23 @@ def check(kind: str) -> str:
     return kind
 
 
+def unavailable(kind: str, cpuinfo: str | None = None) -> str | None:
+    """Why this machine cannot compute with ``kind`` (None: it can). ``avx2`` needs an x86-64
+    CPU with AVX2 and FMA (/proc/cpuinfo's flags)."""
+    if check(kind) == "native":
+        return None
+    if cpuinfo is None:
+        try:
+            with open("/proc/cpuinfo", encoding="utf-8") as f:
+                cpuinfo = f.read()
+        except OSError:
+            return "no /proc/cpuinfo to read the CPU's flags from"
+    flags = next((set(line.split(":", 1)[1].split()) for line in cpuinfo.splitlines()
+                  if line.startswith("flags")), set())
+    missing = sorted({"avx2", "fma"} - flags)
+    return f"the CPU lacks {', '.join(missing)}" if missing else None
+
+
 def active(environ=os.environ) -> str:
     """The kind this process's environment sets: ``avx2`` when every one of its settings is
     there, else ``native``."""

@@ -53,6 +53,9 @@ def main(argv: list[str] | None = None) -> int:
     # process starts over with them (not a caller's process: main(argv) from Python)
     kind = getattr(args, "cpu_kernels", "native")
     if kind != "native" and kernels.active() != kind:
+        why = kernels.unavailable(kind)
+        if why:
+            parser.error(f"--cpu-kernels {kind}: {why}; use native")
         if not from_command_line:
             parser.error(f"--cpu-kernels {kind}: the kernels are set when a process starts; "
                          "run wpmec as a command, or set wpmec_sim.kernels.LIBRARY_ENV's "
