@@ -113,7 +113,8 @@ def _libc_timers():
             exit_address = ctypes.cast(ctypes.CDLL(None)._exit, ctypes.c_void_p).value
         except (OSError, AttributeError, TypeError):
             continue
-        create.argtypes = [ctypes.c_int, ctypes.POINTER(_Sigevent), ctypes.POINTER(ctypes.c_void_p)]
+        create.argtypes = [ctypes.c_int, ctypes.POINTER(_Sigevent),
+                           ctypes.POINTER(ctypes.c_void_p)]
         settime.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.POINTER(_Itimerspec),
                             ctypes.c_void_p]
         return create, settime, exit_address
