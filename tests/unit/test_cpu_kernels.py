@@ -1,22 +1,18 @@
 """--cpu-kernels avx2: a machine with AVX-512 trains the AVX2 machines' weights (wpmec_sim.kernels).
 """
 import json
+import shlex
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
+from test_training_reproducible import CFG, FIXTURE, TINY
 
-from wpmec_scheduler.learning.card import cpu_numerics
+from wpmec_scheduler.learning.card import cpu_numerics, train_command
 from wpmec_sim import kernels
 
-FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "tiny_training_digests.json"
-# test_training_reproducible.py's CFG and TINY, as `wpmec train` options
-TINY = ["--set", "world.num_devices=6", "--set", "world.num_uavs=2", "--set", "world.num_aps=2",
-        "--hidden", "16", "--layers", "1", "--episodes", "4", "--num-envs", "2", "--slots", "10",
-        "--learning-starts", "8", "--batch-size", "8", "--buffer-size", "200", "--eval-seeds",
-        "1", "--eval-slots", "5", "--validate-every", "1", "--validate-seeds", "1", "--no-eval",
-        "--quiet"]
+# the fixture's tiny configuration as `wpmec train` options (this process runs native kernels)
+TINY_OPTIONS = shlex.split(train_command(CFG, TINY))[2:] + ["--no-eval", "--quiet"]
 
 
 def test_the_kinds_and_their_environment():
@@ -36,8 +32,13 @@ def test_avx2_needs_a_cpu_with_it():
     assert kernels.unavailable("avx2", "Features\t: fp asimd\n") == "the CPU lacks avx2, fma"
 
 
-def test_native_does_not_start_over():
-    kernels.reexec("native", ["train"], "wpmec_bringup.cli")   # returns: nothing to change
+def test_native_does_not_start_over(monkeypatch):
+    assert not kernels.needs_restart("native")
+    for name, value in kernels.LIBRARY_ENV["avx2"].items():
+        monkeypatch.setenv(name, value)
+    assert not kernels.needs_restart("avx2")     # already there
+    monkeypatch.delenv("ATEN_CPU_CAPABILITY")
+    assert kernels.needs_restart("avx2")
 
 
 def test_main_called_from_python_does_not_replace_its_caller(capsys, monkeypatch):
@@ -60,7 +61,7 @@ def test_train_with_avx2_kernels_gives_the_avx2_digest_and_says_so(tmp_path):
         pytest.skip(f"the fixture holds no AVX2 digest written on this CPU model ({here})")
     out = tmp_path / "model"
     p = subprocess.run([sys.executable, "-m", "wpmec_bringup.cli", "train", "--cpu-kernels",
-                        "avx2", *TINY, "--out", str(out)], capture_output=True, text=True,
+                        "avx2", *TINY_OPTIONS, "--out", str(out)], capture_output=True, text=True,
                        timeout=300)
     assert p.returncode == 0, p.stderr[-2000:]
     card = json.loads((out / "card.json").read_text())

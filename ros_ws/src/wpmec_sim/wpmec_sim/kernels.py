@@ -64,12 +64,14 @@ def environment(kind: str, environ=os.environ) -> dict[str, str]:
     return {**environ, **LIBRARY_ENV[check(kind)]}
 
 
+def needs_restart(kind: str) -> bool:
+    """Whether this process must start over to compute with ``kind`` (``native`` leaves the
+    environment as it is)."""
+    return check(kind) != "native" and active() != kind
+
+
 def reexec(kind: str, argv: list[str], module: str) -> None:
-    """Start this process over as ``python -m module argv`` with the kernels of ``kind``, unless
-    its environment has them already (then return; ``native`` leaves the environment as it
-    is)."""
-    if check(kind) == "native" or active() == kind:
-        return
+    """Start this process over as ``python -m module argv`` with the kernels of ``kind``."""
     sys.stdout.flush()
     sys.stderr.flush()
     os.execve(sys.executable, [sys.executable, "-m", module, *argv], environment(kind))

@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     # before anything computes: numpy reads its kernel settings when it is imported, so the
     # process starts over with them (not a caller's process: main(argv) from Python)
     kind = getattr(args, "cpu_kernels", "native")
-    if kind != "native" and kernels.active() != kind:
+    if kernels.needs_restart(kind):
         why = kernels.unavailable(kind)
         if why:
             parser.error(f"--cpu-kernels {kind}: {why}; use native")

@@ -131,8 +131,8 @@ def _git(args: list[str], cwd: Path) -> str:
 def train_command(cfg: WpmecConfig, hp: DistralConfig, algorithm: str = "mural") -> str:
     """The ``wpmec train`` options that differ from the defaults (to reproduce this model)."""
     parts = ["wpmec train"] + ([f"--algorithm {algorithm}"] if algorithm != "mural" else [])
-    if kernels.active() != "native":
-        parts.append(f"--cpu-kernels {kernels.active()}")
+    if (kind := kernels.active()) != "native":
+        parts.append(f"--cpu-kernels {kind}")
     base = flatten(WpmecConfig())
     for k, v in flatten(cfg).items():
         if v != base[k]:
