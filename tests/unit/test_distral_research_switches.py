@@ -474,3 +474,32 @@ def test_selection_key_puts_checks_within_the_violation_limit_first():
         selection_key(limit, clean)
     assert selection_key(limit, {"reward_per_slot": 1.80, "violations": 3.0}) > \
         selection_key(limit, better_but_violating)
+
+
+def _training_rows(out):
+    """The training log without what validation or the clock writes."""
+    import csv
+    with open(out / "training_log.csv") as f:
+        return [{k: v for k, v in row.items() if not k.startswith("validation_") and k != "wall_s"}
+                for row in csv.DictReader(f)]
+
+
+@pytest.mark.parametrize("select_best", [True, False])
+def test_average_policy_weights_keep_the_targets_average_and_train_the_same(tmp_path,
+                                                                           select_best):
+    """policy_weights=average changes what is validated and kept, never what is learned: the
+    training rows equal the online run's; with a hard target copy (tau 1) the average is the
+    online weights, so the two keep the same digest, and with tau < 1 they keep other weights."""
+    from test_training_reproducible import CFG, TINY
+    base = dataclasses.replace(TINY, select_best=select_best, episodes=6)
+    digests = {}
+    for tau in (1.0, 0.2):
+        for weights in ("online", "average"):
+            hp = dataclasses.replace(base, target_tau=tau, policy_weights=weights)
+            out = tmp_path / f"{tau}-{weights}"
+            digests[tau, weights] = train(CFG, hp, out, progress=False, evaluate_after=False,
+                                          log=lambda m: None)["weights_digest"]
+        assert _training_rows(tmp_path / f"{tau}-online") == \
+            _training_rows(tmp_path / f"{tau}-average")
+    assert digests[1.0, "online"] == digests[1.0, "average"]
+    assert digests[0.2, "online"] != digests[0.2, "average"]

@@ -139,6 +139,12 @@ class DistralConfig:
                                    "(about validate_seeds times faster; the alternation then "
                                    "stops on the whole batch's convergence, so a seed's run can "
                                    "differ slightly from its run alone)")
+    policy_weights: str = param("online", "the weights that validation checks and the model "
+                                "keeps: online (the networks that learn, as the paper) or "
+                                "average (the Polyak average of them that the target networks "
+                                "already keep, rate target_tau: weight averaging, smoother "
+                                "than one gradient step's weights; not in the paper)",
+                                choices=("online", "average"))
     select_best: bool = param(True, "keep the checkpoint with the best validation reward "
                               "(else the final weights)")
     select_max_violations: float = param(-1.0, "with select_best: checks whose UAV violations "

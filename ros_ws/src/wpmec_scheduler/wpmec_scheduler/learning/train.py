@@ -223,6 +223,8 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
     agent = learned.make_agent(n_uavs, hp)
     learner = learned.make_learner(agent, hp)
     policy = MuralPolicy(agent, hp, mode="sample", name=alg.name)
+    # what validation checks and the model keeps: the learning weights or their average
+    kept = learner.target if hp.policy_weights == "average" else agent
     buffer = ReplayBuffer(hp.buffer_size, n_uavs, observation_size(hp),
                           discounted=hp.n_step > 1)
     store = TransitionStore(buffer, hp.next_observation, hp.n_step, hp.gamma)
@@ -297,11 +299,11 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
             check = {}
             if hp.validate_every and ((it + 1) % hp.validate_every == 0 or it + 1 == iterations):
                 t_check = time.perf_counter()
-                check = validate_greedy(cfg, agent, hp, scheduler, learned.validation_reward)
+                check = validate_greedy(cfg, kept, hp, scheduler, learned.validation_reward)
                 checks.append((first + n_envs, check["efficiency_mbit_per_j"]))
                 if best is None or selection_key(hp, check) > selection_key(hp, best):
                     best = {"episode": first + n_envs, "grad_steps": learner.steps, **check,
-                            "state": copy.deepcopy(agent.state_dict())}
+                            "state": copy.deepcopy(kept.state_dict())}
                 validation_s += time.perf_counter() - t_check
             # log: one CSV row (and TensorBoard scalars) per episode
             wall = time.perf_counter() - t_start
@@ -347,7 +349,9 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
                 f"{hp.select_max_violations:g} violations per episode first")
         training["selected"] = f"checkpoint after episode {best['episode']} ({rule})"
     else:
-        training["selected"] = "final weights"
+        agent.load_state_dict(kept.state_dict())
+        training["selected"] = ("final weights" if kept is agent else
+                                "final weights' average (policy_weights=average)")
     return _write_model(cfg, hp, out, alg, agent, device_side, training, returns, checks,
                         evaluate_after, provenance)
 
