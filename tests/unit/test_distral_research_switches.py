@@ -1,11 +1,13 @@
 """The switches beyond the paper (DistralConfig.reward, others_beta, update_every,
 train_max_rounds, validate_batched, next_observation): what each computes, and that a tiny run
 trains with them."""
+import csv
 import dataclasses
 
 import numpy as np
 import pytest
 import torch
+from test_training_reproducible import CFG, TINY
 
 from wpmec_scheduler.actions import NUM_MOVES, decode_actions
 from wpmec_scheduler.device_side import make_device_scheduler
@@ -478,7 +480,6 @@ def test_selection_key_puts_checks_within_the_violation_limit_first():
 
 def _training_rows(out):
     """The training log without what validation or the clock writes."""
-    import csv
     with open(out / "training_log.csv") as f:
         return [{k: v for k, v in row.items() if not k.startswith("validation_") and k != "wall_s"}
                 for row in csv.DictReader(f)]
@@ -490,7 +491,6 @@ def test_average_policy_weights_keep_the_targets_average_and_train_the_same(tmp_
     """policy_weights=average changes what is validated and kept, never what is learned: the
     training rows equal the online run's; with a hard target copy (tau 1) the average is the
     online weights, so the two keep the same digest, and with tau < 1 they keep other weights."""
-    from test_training_reproducible import CFG, TINY
     base = dataclasses.replace(TINY, select_best=select_best, episodes=6)
     digests = {}
     for tau in (1.0, 0.2):
