@@ -17,7 +17,7 @@ from wpmec_scheduler.distral.learned import make_agent
 from wpmec_scheduler.distral.observation import OTHER_FEATURES, OWN_FEATURES, GLOBAL_FEATURES, encode
 from wpmec_scheduler.distral.policy import MuralPolicy
 from wpmec_scheduler.learning.train import train
-from wpmec_sim.config import WpmecConfig, make_config
+from wpmec_sim.config import ConfigError, WpmecConfig, make_config, validate
 from wpmec_sim.env import WpmecEnv
 from wpmec_sim.physics import UavDecision, apply_slot, plan_slot
 
@@ -503,3 +503,25 @@ def test_average_policy_weights_keep_the_targets_average_and_train_the_same(tmp_
             _training_rows(tmp_path / f"{tau}-average")
     assert digests[1.0, "online"] == digests[1.0, "average"]
     assert digests[0.2, "online"] != digests[0.2, "average"]
+
+
+def test_average_rate_keeps_a_running_average_of_its_own_and_trains_the_same(tmp_path):
+    """average_rate keeps a separate average, updated every gradient step: at the target rate
+    (target_every 1) it is the target networks' average bit for bit; at another rate it keeps
+    other weights; neither changes what is learned."""
+    base = dataclasses.replace(TINY, select_best=False, episodes=6, target_tau=0.2,
+                               policy_weights="average")
+    digests = {}
+    for rate in (0.0, 0.2, 0.05):
+        out = tmp_path / f"rate-{rate}"
+        digests[rate] = train(CFG, dataclasses.replace(base, average_rate=rate), out,
+                              progress=False, evaluate_after=False,
+                              log=lambda m: None)["weights_digest"]
+        assert _training_rows(out) == _training_rows(tmp_path / "rate-0.0")
+    assert digests[0.2] == digests[0.0]
+    assert digests[0.05] != digests[0.0]
+
+
+def test_average_rate_needs_average_policy_weights():
+    with pytest.raises(ConfigError, match="average_rate = 0.001: needs policy_weights"):
+        validate(dataclasses.replace(TINY, average_rate=0.001))

@@ -145,6 +145,12 @@ class DistralConfig:
                                 "already keep, rate target_tau: weight averaging, smoother "
                                 "than one gradient step's weights; not in the paper)",
                                 choices=("online", "average"))
+    average_rate: float = param(0.0, "with policy_weights=average: the rate of a running "
+                                "average of the online weights kept apart from the target "
+                                "networks and updated after every gradient step (0: the "
+                                "target networks themselves, rate target_tau); under "
+                                "target_tau it averages over more steps; not in the paper",
+                                ge=0.0, le=1.0)
     select_best: bool = param(True, "keep the checkpoint with the best validation reward "
                               "(else the final weights)")
     select_max_violations: float = param(-1.0, "with select_best: checks whose UAV violations "
@@ -175,6 +181,10 @@ class DistralConfig:
             raise ConfigError(f"{prefix}n_step = {self.n_step!r}: needs "
                               f"{prefix}next_observation = 'first_round' (got "
                               f"{self.next_observation!r})")
+        if self.average_rate > 0 and self.policy_weights != "average":
+            raise ConfigError(f"{prefix}average_rate = {self.average_rate!r}: needs "
+                              f"{prefix}policy_weights = 'average' (got "
+                              f"{self.policy_weights!r})")
         if self.batch_size > self.buffer_size:
             raise ConfigError(f"{prefix}batch_size = {self.batch_size!r}: must not exceed "
                               f"{prefix}buffer_size = {self.buffer_size!r}")

@@ -51,7 +51,7 @@ from wpmec_sim.env import WpmecEnv
 from ..algorithms import AlgorithmSpec, spec
 from ..alternation import DeviceSchedulerRole, decide_slot
 from ..device_side import make_device_scheduler
-from ..distral.agent import to_tensors
+from ..distral.agent import polyak_update, to_tensors
 from ..distral.config import DistralConfig, scenario_list
 from ..distral.guide import guide_actions, guided_envs
 from ..distral.model_io import save_model
@@ -223,8 +223,11 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
     agent = learned.make_agent(n_uavs, hp)
     learner = learned.make_learner(agent, hp)
     policy = MuralPolicy(agent, hp, mode="sample", name=alg.name)
-    # what validation checks and the model keeps: the learning weights or their average
-    kept = learner.target if hp.policy_weights == "average" else agent
+    # what validation checks and the model keeps: the learning weights or their average (the
+    # target networks', or with average_rate a slower one of its own)
+    averaged = (copy.deepcopy(agent).requires_grad_(False) if hp.average_rate > 0 else None)
+    kept = (agent if hp.policy_weights == "online" else
+            averaged if averaged is not None else learner.target)
     buffer = ReplayBuffer(hp.buffer_size, n_uavs, observation_size(hp),
                           discounted=hp.n_step > 1)
     store = TransitionStore(buffer, hp.next_observation, hp.n_step, hp.gamma)
@@ -294,6 +297,8 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
                     for _ in range(hp.updates_per_slot):
                         losses.append(learner.update(to_tensors(buffer.sample(rng, hp.batch_size)),
                                                      to_tensors(buffer.sample(rng, hp.batch_size))))
+                        if averaged is not None:
+                            polyak_update(averaged, agent, hp.average_rate)
             store.end_episode(lambda: first_round_observation(env, scheduler, hp))
             # validate: the greedy policy on the validation seeds, keep the best checkpoint
             check = {}
