@@ -224,7 +224,7 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
     learner = learned.make_learner(agent, hp)
     policy = MuralPolicy(agent, hp, mode="sample", name=alg.name)
     # what validation checks and the model keeps: the learning weights or their average (the
-    # target networks', or with average_rate a slower one of its own)
+    # target networks', or with average_rate > 0 one of its own)
     averaged = (copy.deepcopy(agent).requires_grad_(False) if hp.average_rate > 0 else None)
     kept = (agent if hp.policy_weights == "online" else
             averaged if averaged is not None else learner.target)
