@@ -219,8 +219,6 @@ def test_service_order_lets_the_best_placed_uav_decide_first():
     assert not np.array_equal(turns[0], np.arange(4)) or not np.array_equal(turns[1], np.arange(4))
     _assert_each_uav_saw_the_choices_before_it(state, sched, cfg, hp, turns)
     # the order is a switch of the sequential decisions only
-    import pytest
-    from wpmec_sim.config import ConfigError, validate
     with pytest.raises(ConfigError, match="decision_order"):
         validate(DistralConfig(decision_order="service"))
 
@@ -319,8 +317,6 @@ def test_n_step_loss_uses_each_transitions_discount():
 
 
 def test_n_step_needs_first_round_next_observation_and_a_tiny_run_trains():
-    import pytest
-    from wpmec_sim.config import ConfigError, validate
     with pytest.raises(ConfigError, match="n_step = 3: needs next_observation = 'first_round'"):
         validate(DistralConfig(n_step=3, next_observation="acted"))
     with pytest.raises(ConfigError, match="n_step"):
@@ -342,10 +338,8 @@ def test_n_step_needs_first_round_next_observation_and_a_tiny_run_trains():
 
 
 def test_scenario_mixture_is_checked_and_a_tiny_run_draws_from_it(monkeypatch):
-    import pytest
     import wpmec_scheduler.learning.train as train_mod
     from wpmec_scheduler.distral.config import scenario_list
-    from wpmec_sim.config import ConfigError, validate
     assert scenario_list("") == () and scenario_list("20, 40,60") == (20, 40, 60)
     with pytest.raises(ConfigError, match="train_devices = '20,x': expected comma-separated"):
         validate(DistralConfig(train_devices="20,x"))
@@ -407,10 +401,8 @@ def test_table_guide_picks_the_best_admissible_table_candidate_by_brute_force():
 
 
 def test_guided_training_forces_the_guides_actions_in_the_guided_environments(monkeypatch):
-    import pytest
     import tempfile
     import wpmec_scheduler.learning.train as train_mod
-    from wpmec_sim.config import ConfigError, validate
     with pytest.raises(ConfigError, match="guide_fraction = 1.5: out of range"):
         validate(DistralConfig(guide="table_lookahead", guide_fraction=1.5))
     cfg = make_config({"world": {"num_devices": 6, "num_uavs": 2, "num_aps": 2}})
