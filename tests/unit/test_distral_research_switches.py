@@ -517,3 +517,43 @@ def test_average_rate_keeps_a_running_average_of_its_own_and_trains_the_same(tmp
 def test_average_rate_needs_average_policy_weights():
     with pytest.raises(ConfigError, match="average_rate = 0.001: needs policy_weights"):
         validate(dataclasses.replace(TINY, average_rate=0.001))
+
+
+def test_revalidate_top_picks_the_best_candidate_on_all_its_validation_episodes(tmp_path):
+    """revalidate_top K: the K best checks validated again on further seeds; of one candidate
+    the kept weights are select_best's own; of several, the one whose pooled check ranks first
+    (the candidates are the K best of the first validation); the training rows never change."""
+    # (on the AVX-512 VM this setting keeps another checkpoint than the first validation's best)
+    base = dataclasses.replace(TINY, episodes=8, validate_seeds=1, revalidate_seeds=3,
+                               select_max_violations=0)
+    cards = {}
+    for top in (0, 1, 3):
+        out = tmp_path / f"top-{top}"
+        cards[top] = train(CFG, dataclasses.replace(base, revalidate_top=top), out,
+                           progress=False, evaluate_after=False, log=lambda m: None)
+        assert _training_rows(out) == _training_rows(tmp_path / "top-0")
+    assert cards[1]["weights_digest"] == cards[0]["weights_digest"]
+    assert "revalidated" not in cards[0]["training"]
+    cand = cards[3]["training"]["revalidated"]
+    assert len(cand) == 3
+    with open(tmp_path / "top-3" / "training_log.csv") as f:   # a check after each iteration
+        first = {int(r["iteration"]) * base.num_envs: (float(r["validation_violations"]) <= 0,
+                                                       float(r["validation_reward_per_slot"]))
+                 for r in csv.DictReader(f) if r["validation_reward_per_slot"]}
+    # the candidates: the three best checks by the first validation, best first
+    assert [c["episode"] for c in cand] == sorted(first, key=lambda e: first[e],
+                                                  reverse=True)[:3]
+    for c in cand:   # the pooled check: 1 first seed and 3 further ones
+        for k, rounding in (("reward_per_slot", 1e-5), ("violations", 1e-2)):
+            assert c[k] == pytest.approx((c["first_validation"][k]
+                                          + 3 * c["revalidation"][k]) / 4, abs=rounding)
+    kept = max(cand, key=lambda c: (c["violations"] <= 0, c["reward_per_slot"]))
+    assert cards[3]["training"]["best_validation"]["episode"] == kept["episode"]
+    assert f"after episode {kept['episode']} " in cards[3]["training"]["selected"]
+
+
+def test_revalidate_top_needs_select_best_and_validation():
+    with pytest.raises(ConfigError, match="revalidate_top = 2: needs select_best = True"):
+        validate(dataclasses.replace(TINY, revalidate_top=2, select_best=False))
+    with pytest.raises(ConfigError, match="revalidate_top = 2: needs"):
+        validate(dataclasses.replace(TINY, revalidate_top=2, validate_every=0))

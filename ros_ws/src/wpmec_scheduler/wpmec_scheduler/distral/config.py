@@ -158,6 +158,14 @@ class DistralConfig:
                                          "every check with more, the best reward first within "
                                          "each group (-1: off, the reward alone decides; not in "
                                          "the paper)", ge=-1, le=1e6)
+    revalidate_top: int = param(0, "with select_best: the number of best checks (by the rule "
+                                "above) validated again when training ends, on "
+                                "revalidate_seeds further validation seeds; the kept checkpoint "
+                                "is the best of them by the same rule over all the validation "
+                                "episodes each ran (0: off; fewer of the checks' lucky seeds "
+                                "decide; not in the paper)", ge=0, le=1000)
+    revalidate_seeds: int = param(48, "with revalidate_top: the further validation seeds, "
+                                  "900000 + validate_seeds on", ge=1, le=1000)
     # -- evaluation (evaluate.py) -----------------------------------------------------------
     eval_seed: int = param(1000, "first held-out scenario seed (training seeds are >= 1e6)",
                            ge=0, lt=1_000_000)
@@ -185,6 +193,10 @@ class DistralConfig:
             raise ConfigError(f"{prefix}average_rate = {self.average_rate!r}: needs "
                               f"{prefix}policy_weights = 'average' (got "
                               f"{self.policy_weights!r})")
+        if self.revalidate_top > 0 and not (self.select_best and self.validate_every):
+            raise ConfigError(f"{prefix}revalidate_top = {self.revalidate_top!r}: needs "
+                              f"{prefix}select_best = True and {prefix}validate_every >= 1 (got "
+                              f"{self.select_best!r} and {self.validate_every!r})")
         if self.batch_size > self.buffer_size:
             raise ConfigError(f"{prefix}batch_size = {self.batch_size!r}: must not exceed "
                               f"{prefix}buffer_size = {self.buffer_size!r}")

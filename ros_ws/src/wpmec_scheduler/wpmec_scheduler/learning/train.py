@@ -113,18 +113,20 @@ def selection_key(hp: DistralConfig, check: dict) -> tuple:
     return (within, check["reward_per_slot"])
 
 
-def validate_greedy(cfg, agent, hp, scheduler, validation_reward) -> dict:
-    """The greedy policy on the validation seeds (one episode each, ``validate_slots`` long):
-    its mean reward per slot (the algorithm's own, ``validation_reward(slot_metrics, cfg)``;
-    MURAL's is eta / scale - lambda_u per violation, averaged over UAVs), its mean efficiency
-    (Mbit/J) and its violations per episode."""
+def validate_greedy(cfg, agent, hp, scheduler, validation_reward, *,
+                    first: int = VALIDATION_SEED_BASE, count: int | None = None) -> dict:
+    """The greedy policy on the validation seeds (``count``, default validate_seeds, from
+    ``first`` on; one episode each, ``validate_slots`` long): its mean reward per slot (the
+    algorithm's own, ``validation_reward(slot_metrics, cfg)``; MURAL's is eta / scale -
+    lambda_u per violation, averaged over UAVs), its mean efficiency (Mbit/J) and its
+    violations per episode."""
     policy = MuralPolicy(agent, hp, mode="greedy")
     reward, eff, viol = [], [], []
-    seeds = range(VALIDATION_SEED_BASE, VALIDATION_SEED_BASE + hp.validate_seeds)
+    count = hp.validate_seeds if count is None else count
+    seeds = range(first, first + count)
     n_slots = hp.validate_slots or hp.slots
     if hp.validate_batched:   # one batch: faster; its alternation stops on the whole batch
-        runs = run_headless(cfg, policy, scheduler, n_slots, num_envs=hp.validate_seeds,
-                            seed=VALIDATION_SEED_BASE)
+        runs = run_headless(cfg, policy, scheduler, n_slots, num_envs=count, seed=first)
     else:
         runs = (run_headless(cfg, policy, scheduler, n_slots, seed=s)[0] for s in seeds)
     for slots in runs:
@@ -135,6 +137,26 @@ def validate_greedy(cfg, agent, hp, scheduler, validation_reward) -> dict:
     return {"reward_per_slot": round(float(np.mean(reward)), 5),
             "efficiency_mbit_per_j": round(float(np.mean(eff)), 4),
             "violations": round(float(np.mean(viol)), 2)}
+
+
+def revalidate(cfg, agent, hp, scheduler, validation_reward, candidates: list[dict]) -> list[dict]:
+    """``revalidate_top``: each candidate checkpoint (the best checks, their state included)
+    validated again on ``revalidate_seeds`` further seeds; returns them with the check over
+    all their validation episodes (the two means weighted by their seeds) and the new one's
+    numbers under ``revalidation``, in the candidates' order."""
+    scratch = copy.deepcopy(agent)
+    n1, n2 = hp.validate_seeds, hp.revalidate_seeds
+    out = []
+    for c in candidates:
+        scratch.load_state_dict(c["state"])
+        again = validate_greedy(cfg, scratch, hp, scheduler, validation_reward,
+                                first=VALIDATION_SEED_BASE + n1, count=n2)
+        pooled = {k: round((n1 * c[k] + n2 * again[k]) / (n1 + n2), r)
+                  for k, r in (("reward_per_slot", 5), ("efficiency_mbit_per_j", 4),
+                               ("violations", 2))}
+        out.append({**c, **pooled, "first_validation": {k: c[k] for k in pooled},
+                    "revalidation": again})
+    return out
 
 
 @torch.no_grad()
@@ -243,6 +265,7 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
     returns: list[float] = []
     checks: list[tuple[int, float]] = []   # (episode, validation efficiency)
     best = None                             # the selected checkpoint (select_best)
+    candidates: list[dict] = []             # the revalidate_top best checks, best first
     t_start = time.perf_counter()
     t_learn, steps_at_learn, validation_s = None, 0, 0.0
     env_slots = 0
@@ -309,6 +332,12 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
                 if best is None or selection_key(hp, check) > selection_key(hp, best):
                     best = {"episode": first + n_envs, "grad_steps": learner.steps, **check,
                             "state": copy.deepcopy(kept.state_dict())}
+                if hp.revalidate_top:   # a stable sort: of equal checks the earlier first
+                    candidates.append(best if best["episode"] == first + n_envs else
+                                      {"episode": first + n_envs, "grad_steps": learner.steps,
+                                       **check, "state": copy.deepcopy(kept.state_dict())})
+                    candidates.sort(key=lambda c: selection_key(hp, c), reverse=True)
+                    del candidates[hp.revalidate_top:]
                 validation_s += time.perf_counter() - t_check
             # log: one CSV row (and TensorBoard scalars) per episode
             wall = time.perf_counter() - t_start
@@ -339,6 +368,11 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
         bar.close()
         log_file.close()
         writer.close()
+    if candidates:
+        t_check = time.perf_counter()
+        candidates = revalidate(cfg, kept, hp, scheduler, learned.validation_reward, candidates)
+        best = max(candidates, key=lambda c: selection_key(hp, c))   # ties: the first
+        validation_s += time.perf_counter() - t_check
     wall = time.perf_counter() - t_start
     learn_wall = (time.perf_counter() - t_learn - validation_s) if t_learn is not None else 0.0
     training = _training_summary(out, hp, returns, wall, learn_wall, validation_s, env_slots,
@@ -346,12 +380,18 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
     if best is not None:
         training["final_validation"] = dict(check)
         training["best_validation"] = {k: v for k, v in best.items() if k != "state"}
+    if candidates:
+        training["revalidated"] = [{k: v for k, v in c.items() if k != "state"}
+                                   for c in candidates]
     if hp.select_best and best is not None:
         agent.load_state_dict(best["state"])   # the checkpoint with the best validation reward
         rule = (f"best validation reward of {len(checks)} checks"
                 if hp.select_max_violations < 0 else
                 f"best validation reward of the {len(checks)} checks, those with at most "
                 f"{hp.select_max_violations:g} violations per episode first")
+        if candidates:
+            rule += (f"; of the best {len(candidates)} by that, the best again over their "
+                     f"{hp.validate_seeds} + {hp.revalidate_seeds} validation episodes")
         training["selected"] = f"checkpoint after episode {best['episode']} ({rule})"
     else:
         agent.load_state_dict(kept.state_dict())
@@ -377,7 +417,8 @@ def _training_summary(out, hp, returns, wall, learn_wall, validation_s, env_slot
                                                   conv["episodes_to_convergence"]),
         "final_return_mean_last_10pct": conv["plateau_return"],
         "validation_seeds": list(range(VALIDATION_SEED_BASE,
-                                       VALIDATION_SEED_BASE + hp.validate_seeds))
+                                       VALIDATION_SEED_BASE + hp.validate_seeds
+                                       + (hp.revalidate_seeds if hp.revalidate_top else 0)))
         if hp.validate_every else [],
     }
 
