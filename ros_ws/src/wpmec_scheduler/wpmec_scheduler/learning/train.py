@@ -264,8 +264,10 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
     csv_out.writeheader()
     returns: list[float] = []
     checks: list[tuple[int, float]] = []   # (episode, validation efficiency)
-    best = None                             # the selected checkpoint (select_best)
-    candidates: list[dict] = []             # the revalidate_top best checks, best first
+    # the best checks so far, best first (their weights included): one, or revalidate_top of
+    # them; the selected checkpoint (select_best) is the first
+    candidates: list[dict] = []
+    n_candidates = max(1, hp.revalidate_top)
     t_start = time.perf_counter()
     t_learn, steps_at_learn, validation_s = None, 0, 0.0
     env_slots = 0
@@ -329,15 +331,14 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
                 t_check = time.perf_counter()
                 check = validate_greedy(cfg, kept, hp, scheduler, learned.validation_reward)
                 checks.append((first + n_envs, check["efficiency_mbit_per_j"]))
-                if best is None or selection_key(hp, check) > selection_key(hp, best):
-                    best = {"episode": first + n_envs, "grad_steps": learner.steps, **check,
-                            "state": copy.deepcopy(kept.state_dict())}
-                if hp.revalidate_top:   # a stable sort: of equal checks the earlier first
-                    candidates.append(best if best["episode"] == first + n_envs else
-                                      {"episode": first + n_envs, "grad_steps": learner.steps,
+                # of equal checks the earlier stays ahead (strictly better to enter, and a
+                # stable sort)
+                if (len(candidates) < n_candidates
+                        or selection_key(hp, check) > selection_key(hp, candidates[-1])):
+                    candidates.append({"episode": first + n_envs, "grad_steps": learner.steps,
                                        **check, "state": copy.deepcopy(kept.state_dict())})
                     candidates.sort(key=lambda c: selection_key(hp, c), reverse=True)
-                    del candidates[hp.revalidate_top:]
+                    del candidates[n_candidates:]
                 validation_s += time.perf_counter() - t_check
             # log: one CSV row (and TensorBoard scalars) per episode
             wall = time.perf_counter() - t_start
@@ -368,7 +369,8 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
         bar.close()
         log_file.close()
         writer.close()
-    if candidates:
+    best = candidates[0] if candidates else None
+    if hp.revalidate_top and candidates:
         t_check = time.perf_counter()
         candidates = revalidate(cfg, kept, hp, scheduler, learned.validation_reward, candidates)
         best = max(candidates, key=lambda c: selection_key(hp, c))   # ties: the first
@@ -380,7 +382,7 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
     if best is not None:
         training["final_validation"] = dict(check)
         training["best_validation"] = {k: v for k, v in best.items() if k != "state"}
-    if candidates:
+    if hp.revalidate_top and candidates:
         training["revalidated"] = [{k: v for k, v in c.items() if k != "state"}
                                    for c in candidates]
     if hp.select_best and best is not None:
@@ -389,7 +391,7 @@ def _train(cfg, hp, out, alg: AlgorithmSpec, progress, evaluate_after, log) -> d
                 if hp.select_max_violations < 0 else
                 f"best validation reward of the {len(checks)} checks, those with at most "
                 f"{hp.select_max_violations:g} violations per episode first")
-        if candidates:
+        if hp.revalidate_top:
             rule += (f"; of the best {len(candidates)} by that, the best again over their "
                      f"{hp.validate_seeds} + {hp.revalidate_seeds} validation episodes")
         training["selected"] = f"checkpoint after episode {best['episode']} ({rule})"
