@@ -55,6 +55,37 @@ from .greedy import GreedyPolicy
 # the cache compares these.
 _SLOT_FIELDS = ("device_xy", "device_energy", "ap_gain", "uav_xy", "uav_energy", "uav_beta")
 
+
+class StateMemo:
+    """One answer kept for one state: ``get`` returns it while the scenario, the slot and the
+    contents of ``_SLOT_FIELDS`` are those it was ``put`` with (the state compared by value, not
+    by identity: the simulator steps its state in place), else None. The scenario is the same
+    object, or with ``config_key`` one whose key compares equal."""
+
+    def __init__(self, config_key=None):
+        self._key = config_key
+        self._entry: tuple | None = None
+
+    def clear(self) -> None:
+        self._entry = None
+
+    def put(self, state: ObservedState, cfg: WpmecConfig, answer) -> None:
+        snapshot = {f: np.copy(getattr(state, f)) for f in _SLOT_FIELDS}
+        self._entry = (cfg if self._key is None else self._key(cfg), state.slot, snapshot, answer)
+
+    def get(self, state: ObservedState, cfg: WpmecConfig):
+        if self._entry is None:
+            return None
+        c_cfg, c_slot, snapshot, answer = self._entry
+        same = c_cfg is cfg if self._key is None else c_cfg == self._key(cfg)
+        if not same or c_slot != state.slot:
+            return None
+        for f, v in snapshot.items():
+            a = getattr(state, f)
+            if a.shape != v.shape or not np.array_equal(a, v):
+                return None
+        return answer
+
 def num_candidates(num_uavs: int) -> int:
     return 1 + NUM_MOVES * num_uavs + 2 ** num_uavs
 
@@ -135,34 +166,21 @@ class LookaheadPolicy:
     """
     device_side: str = "mural"
     name: str = "lookahead"
-    _cache: tuple | None = field(default=None, init=False, repr=False)
+    _cache: StateMemo = field(default_factory=StateMemo, init=False, repr=False)
 
     def __post_init__(self):
         self._scheduler = make_device_scheduler(self.device_side)
 
     def reset(self, num_envs: int, seed: int | None = None) -> None:
-        self._cache = None
+        self._cache.clear()
 
     def act(self, state: ObservedState, devices: DeviceDecision | None, cfg: WpmecConfig,
             round_index: int = 1) -> UavDecision:
-        hit = self._cached(state, cfg)
+        hit = self._cache.get(state, cfg)
         if hit is None:
             hit = self._search(state, cfg)
-            snapshot = {f: np.copy(getattr(state, f)) for f in _SLOT_FIELDS}
-            self._cache = (cfg, state.slot, snapshot, hit)
+            self._cache.put(state, cfg, hit)
         return UavDecision(beta=hit.beta.copy(), waypoint=hit.waypoint.copy())
-
-    def _cached(self, state: ObservedState, cfg: WpmecConfig) -> UavDecision | None:
-        if self._cache is None:
-            return None
-        c_cfg, c_slot, snapshot, decision = self._cache
-        if c_cfg is not cfg or c_slot != state.slot:
-            return None
-        for f, v in snapshot.items():
-            a = getattr(state, f)
-            if a.shape != v.shape or not np.array_equal(a, v):
-                return None
-        return decision
 
     def _search(self, state: ObservedState, cfg: WpmecConfig) -> UavDecision:
         cand = candidate_decisions(state, cfg)

@@ -34,7 +34,7 @@ from torch import nn
 
 from .config import DistralConfig
 from .networks import QEnsemble, SharedPolicy
-from .observation import observation_size
+from .observation import observation_size, prior_column
 
 
 def soft_value(q: torch.Tensor, log_pi0: torch.Tensor, lam: float, mu: float) -> torch.Tensor:
@@ -56,7 +56,8 @@ class DistralAgent(nn.Module):
         self.num_uavs = num_uavs
         self.lam, self.mu = hp.lam, hp.mu
         size = observation_size(hp)
-        self.q = QEnsemble(num_uavs, size, hp.hidden, hp.layers)
+        prior_at = prior_column(hp) if hp.model_prior != "none" else None
+        self.q = QEnsemble(num_uavs, size, hp.hidden, hp.layers, prior_at)
         self.pi0 = SharedPolicy(size, hp.hidden, hp.layers)
 
     def log_policies(self, obs: torch.Tensor) -> torch.Tensor:

@@ -64,6 +64,13 @@ class DistralConfig:
                                     "fraction of its own q; observation.py); with others_beta="
                                     "sequential it follows the choices of this round; not in "
                                     "the paper")
+    model_prior: str = param("none", "the one-step model prior (prior.py): none, or alone "
+                             "(the exact gain of each of the UAV's 34 actions in this slot, it "
+                             "alone acting and the others charging and loitering, and each "
+                             "other UAV's best gain, appended to the observation; Q_u adds its "
+                             "own gains to the network's output, so the network learns what "
+                             "one step does not see); MURAL only; not in the paper",
+                             choices=("none", "alone"))
     # -- learning ---------------------------------------------------------------------------
     lr: float = param(1e-3, "Adam learning rate (Q networks and pi0)", gt=0, le=1)
     lr_schedule: str = param("constant", "learning rate over training: constant (Table II) or "

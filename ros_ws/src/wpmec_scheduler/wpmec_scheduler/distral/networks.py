@@ -43,10 +43,14 @@ class EnsembleLinear(nn.Module):
 
 
 class QEnsemble(nn.Module):
-    """Q_u(s, a) for u = 0..U-1: input (U, B, obs) -> (U, B, 34)."""
+    """Q_u(s, a) for u = 0..U-1: input (U, B, obs) -> (U, B, 34). With ``prior_at`` (the model
+    prior, prior.py) the 34 observation entries from that column on are added to the output:
+    Q_u = G_u + network (no parameters of its own, so the state_dict is the same)."""
 
-    def __init__(self, num_uavs: int, obs_size: int, hidden: int, layers: int):
+    def __init__(self, num_uavs: int, obs_size: int, hidden: int, layers: int,
+                 prior_at: int | None = None):
         super().__init__()
+        self.prior_at = prior_at
         sizes = [obs_size] + [hidden] * layers
         blocks: list[nn.Module] = []
         for a, b in zip(sizes[:-1], sizes[1:]):
@@ -56,7 +60,10 @@ class QEnsemble(nn.Module):
         self.num_uavs = num_uavs
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return _forward(self.net, obs, torch.baddbmm)
+        q = _forward(self.net, obs, torch.baddbmm)
+        if self.prior_at is None:
+            return q
+        return q + obs[..., self.prior_at:self.prior_at + NUM_ACTIONS]
 
 
 class SharedPolicy(nn.Module):

@@ -33,7 +33,14 @@ With ``coverage_features`` (a switch, not in the paper) one more block follows:
    present flag 1: with others_beta=sequential, those that chose to serve earlier in this round).
    1 at its position when nobody is known to serve; near 0 when a better-placed UAV serves.
 
-Why: a device offloads to its best serving UAV, so a second server adds only the devices it
+With ``model_prior = "alone"`` (a switch, not in the paper; prior.py) the last block follows:
+
+8. the model prior (34 + max_uavs - 1): the exact one-step gain G_u(s, a) of each of the UAV's
+   34 actions (the slot run by the slot model with it alone acting, the others charging and
+   loitering, in reward units), then each other UAV's best gain in the others' order, zeros
+   after the last. Q_u adds the first 34 to its output (networks.py).
+
+Why block 7: a device offloads to its best serving UAV, so a second server adds only the devices it
 reaches better than the first. Whether to serve as well is the comparison of that increment with
 the computing power it costs, and an MLP would otherwise have to take a max over the others'
 slots, masked by their beta and flag, of rates it never sees. Like block 5 it is geometry and the
@@ -72,6 +79,7 @@ from wpmec_sim.physics import DeviceDecision, ObservedState
 
 from ..actions import MOVE_OFFSETS, NUM_MOVES
 from .config import DistralConfig
+from .prior import prior_block, prior_size
 
 SECTORS = 8
 OWN_FEATURES = 7
@@ -83,6 +91,11 @@ SERVICE_GAIN_SCALE = 20.0   # relative gains of about 1-7 % read as 0.2-1.4
 
 def observation_size(hp: DistralConfig) -> int:
     """Length of one UAV's observation vector."""
+    return prior_column(hp) + prior_size(hp)
+
+
+def prior_column(hp: DistralConfig) -> int:
+    """Index of the first entry of the model prior's block (block 8), the last one."""
     return coverage_column(hp) + (NUM_MOVES if hp.coverage_features else 0)
 
 
@@ -279,9 +292,11 @@ def encode_with_order(state: ObservedState, devices: DeviceDecision, cfg: WpmecC
         gain = lambda x: SERVICE_GAIN_SCALE * (x / q_own - 1.0)            # noqa: E731
         q_others = per_uav(q[..., 0])                                       # (N, U, U-1)
         blocks += [q_own, gain(q[..., 1:]), gain(q_others), np.zeros((n, u, hp.max_uavs - u))]
-    if not hp.coverage_features:
-        return np.concatenate(blocks, axis=-1).astype(np.float32), Encoding(order)
-    known = known_servers(shown, undecided)
-    blocks.append(coverage(rates, known))
-    return (np.concatenate(blocks, axis=-1).astype(np.float32),
-            Encoding(order, rates, coverage_column(hp), known))
+    enc = Encoding(order)
+    if hp.coverage_features:
+        known = known_servers(shown, undecided)
+        blocks.append(coverage(rates, known))
+        enc = Encoding(order, rates, coverage_column(hp), known)
+    if hp.model_prior != "none":
+        blocks.append(prior_block(state, cfg, hp, order))
+    return np.concatenate(blocks, axis=-1).astype(np.float32), enc

@@ -45,7 +45,7 @@ import torch
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
-from wpmec_sim.config import WpmecConfig, to_dict, validate
+from wpmec_sim.config import ConfigError, WpmecConfig, to_dict, validate
 from wpmec_sim.env import WpmecEnv
 
 from ..algorithms import AlgorithmSpec, spec
@@ -221,6 +221,9 @@ def train(cfg: WpmecConfig, hp: DistralConfig, out: str | Path, *, progress: boo
         raise ValueError(f"algorithm {algorithm!r} is not trained (trainable: mural, team, scr)")
     validate(cfg)
     validate(hp)
+    if hp.model_prior != "none" and alg.name != "mural":   # TEAM's and SCR's Q would not add it
+        raise ConfigError(f"model_prior = {hp.model_prior!r}: MURAL's soft Q networks only "
+                          f"(algorithm {alg.name!r}: use 'none')")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     prev_threads, prev_det = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()

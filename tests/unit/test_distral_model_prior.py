@@ -1,0 +1,110 @@
+"""The one-step model prior (DistralConfig.model_prior, distral/prior.py): what the gains are,
+where they go in the observation, that Q_u adds them, and that a tiny run trains with it."""
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+from test_training_reproducible import CFG, TINY
+
+from wpmec_scheduler.actions import NUM_ACTIONS, decode_actions
+from wpmec_scheduler.device_side import make_device_scheduler
+from wpmec_scheduler.distral.agent import DistralAgent
+from wpmec_scheduler.distral.config import DistralConfig
+from wpmec_scheduler.distral.credit import difference_rewards
+from wpmec_scheduler.distral.observation import encode, observation_size, prior_column
+from wpmec_scheduler.distral.prior import one_step_gains, slot_model
+from wpmec_scheduler.learning.train import decision_config, train, training_scenario
+from wpmec_sim.config import ConfigError, WpmecConfig
+from wpmec_sim.env import WpmecEnv, loiter_decision
+from wpmec_sim.physics import plan_slot
+
+SCHED = make_device_scheduler("mural")
+
+
+def _env(cfg, seed=(3, 4)):
+    env = WpmecEnv(cfg, len(seed), device_scheduler=SCHED)
+    env.reset(seed=list(seed))
+    return env
+
+
+@pytest.mark.parametrize("uav, action", [(0, 17 + 3), (2, 17), (1, 9), (3, 0)])
+def test_gain_is_the_difference_reward_of_the_uav_acting_alone(uav, action):
+    """G_u(s, a): the slot run for real with u doing a and the others charging and loitering
+    gives u exactly that difference reward (credit.py)."""
+    cfg = WpmecConfig()
+    env = _env(cfg)
+    before = env.state.view().select(np.arange(2))   # a copy: the step changes the state
+    gains = one_step_gains(env.state, cfg, SCHED)
+    assert gains.shape == (2, 4, NUM_ACTIONS)
+    actions = np.zeros((2, 4), dtype=np.int64)
+    actions[:, uav] = action
+    decision = decode_actions(actions, before)
+    env.step(decision)
+    d = difference_rewards(before, decision, env.last_record, SCHED, cfg)
+    np.testing.assert_allclose(gains[:, uav, action], d[:, uav], rtol=0, atol=1e-12)
+
+
+def test_observation_block_holds_own_gains_then_the_others_best_in_their_order():
+    cfg = WpmecConfig()
+    hp = DistralConfig(service_features=True, model_prior="alone")
+    state = _env(cfg).state
+    devices = SCHED(state, plan_slot(state, loiter_decision(state), cfg), cfg)
+    obs = encode(state, devices, cfg, hp)
+    assert obs.shape[-1] == observation_size(hp) == prior_column(hp) + NUM_ACTIONS + hp.max_uavs - 1
+    gains = one_step_gains(state, cfg, SCHED).astype(np.float32)
+    at = prior_column(hp)
+    np.testing.assert_array_equal(obs[..., at:at + NUM_ACTIONS], gains)
+    best = obs[..., at + NUM_ACTIONS:]
+    for n in range(2):
+        for u in range(4):   # the others nearest first, as the others' block orders them
+            d = np.hypot(*(state.uav_xy[n] - state.uav_xy[n, u]).T)
+            d[u] = np.inf
+            order = np.argsort(d, kind="stable")[:3]
+            np.testing.assert_array_equal(best[n, u, :3], gains[n, order].max(axis=-1))
+            assert not best[n, u, 3:].any()
+    # everything before the block is the observation without the prior
+    plain = encode(state, devices, cfg, dataclasses.replace(hp, model_prior="none"))
+    np.testing.assert_array_equal(obs[..., :at], plain)
+
+
+def test_q_networks_add_the_prior_and_keep_their_parameters():
+    hp = DistralConfig(model_prior="alone", hidden=8, layers=1)
+    torch.manual_seed(0)
+    with_prior = DistralAgent(3, hp)
+    without = DistralAgent(3, dataclasses.replace(hp, model_prior="none"))
+    # no parameters of its own: the same names (only the input layer is wider)
+    assert with_prior.state_dict().keys() == without.state_dict().keys()
+    x = torch.randn(3, 5, observation_size(hp))
+    net_only = DistralAgent(3, hp)
+    net_only.load_state_dict(with_prior.state_dict())
+    net_only.q.prior_at = None
+    at = prior_column(hp)
+    torch.testing.assert_close(with_prior.q(x), net_only.q(x) + x[..., at:at + NUM_ACTIONS],
+                               rtol=0, atol=0)
+
+
+def test_memo_holds_across_trainings_decision_and_exploring_start_scenarios():
+    """The training loop asks with three scenario objects that differ only where a slot does
+    not read them; they share the memo, a scenario that changes the slot does not."""
+    cfg, hp = WpmecConfig(), DistralConfig(train_max_rounds=1)
+    assert slot_model(cfg) == slot_model(decision_config(cfg, hp)) \
+        == slot_model(training_scenario(cfg, hp))
+    assert slot_model(cfg) != slot_model(cfg.replace(reward__violation_penalty=2.0))
+    assert slot_model(cfg) != slot_model(cfg.replace(scheduling__tau_rule="theorem3"))
+
+
+def test_tiny_run_with_the_prior_is_deterministic_and_mural_only(tmp_path):
+    hp = dataclasses.replace(TINY, model_prior="alone", service_features=True)
+    cards = [train(CFG, hp, tmp_path / f"run{i}", progress=False, evaluate_after=False,
+                   log=lambda m: None) for i in range(2)]
+    assert cards[0]["weights_digest"] == cards[1]["weights_digest"]
+    assert cards[0]["hyperparameters"]["model_prior"] == "alone"
+    assert "--model-prior alone" in cards[0]["command"]
+    plain = train(CFG, dataclasses.replace(hp, model_prior="none"), tmp_path / "plain",
+                  progress=False, evaluate_after=False, log=lambda m: None)
+    assert plain["weights_digest"] != cards[0]["weights_digest"]
+    for alg in ("team", "scr"):
+        with pytest.raises(ConfigError, match="model_prior = 'alone': MURAL's soft Q networks"):
+            train(CFG, hp, tmp_path / alg, progress=False, evaluate_after=False,
+                  log=lambda m: None, algorithm=alg)
