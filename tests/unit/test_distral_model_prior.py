@@ -108,3 +108,12 @@ def test_tiny_run_with_the_prior_is_deterministic_and_mural_only(tmp_path):
         with pytest.raises(ConfigError, match="model_prior = 'alone': MURAL's soft Q networks"):
             train(CFG, hp, tmp_path / alg, progress=False, evaluate_after=False,
                   log=lambda m: None, algorithm=alg)
+
+
+def test_ablation_has_a_row_without_the_prior():
+    from wpmec_scheduler.learning.ablation import variants
+    base = DistralConfig(reward="difference", model_prior="alone")
+    vs = {v.name: v.hp for v in variants(base)}
+    assert vs["without model prior"] == dataclasses.replace(base, model_prior="none")
+    assert "without model prior" not in {v.name for v in variants(dataclasses.replace(
+        base, model_prior="none"))}

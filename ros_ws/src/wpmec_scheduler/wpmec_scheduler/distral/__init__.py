@@ -11,4 +11,7 @@ One idea per file, read in this order:
 - ``model_io.py``     the model directory (weights.pt + card.json), loaded safely
 - ``learned.py``      what the shared training loop (``learning/train.py``) needs of MURAL
 
+and the switches beyond the paper that need a file of their own: ``credit.py`` (the difference
+reward), ``guide.py`` (guided exploration), ``prior.py`` (the one-step model prior).
+
 """

@@ -33,6 +33,7 @@ SWITCHES = {
     "sequential decisions": ("others_beta", "decision_order"),   # the order needs them
     "service order": ("decision_order",),
     "service features": ("service_features",),
+    "model prior": ("model_prior",),
     "acted s'": ("next_observation",),
     "lr schedule": ("lr_schedule", "lr_final"),
     "speed switches": ("update_every", "train_max_rounds", "validate_batched"),
