@@ -13,9 +13,10 @@ from wpmec_scheduler.distral.agent import DistralAgent
 from wpmec_scheduler.distral.config import DistralConfig
 from wpmec_scheduler.distral.credit import difference_rewards
 from wpmec_scheduler.distral.observation import encode, observation_size, prior_column
-from wpmec_scheduler.distral.prior import one_step_gains, slot_model
+from wpmec_scheduler.distral.policy import MuralPolicy
+from wpmec_scheduler.distral.prior import gains_given, one_step_gains, slot_model
 from wpmec_scheduler.learning.train import decision_config, train, training_scenario
-from wpmec_sim.config import ConfigError, WpmecConfig
+from wpmec_sim.config import ConfigError, WpmecConfig, validate
 from wpmec_sim.env import WpmecEnv, loiter_decision
 from wpmec_sim.physics import plan_slot
 
@@ -117,3 +118,60 @@ def test_ablation_has_a_row_without_the_prior():
     assert vs["without model prior"] == dataclasses.replace(base, model_prior="none")
     assert "without model prior" not in {v.name for v in variants(dataclasses.replace(
         base, model_prior="none"))}
+
+
+def test_sequential_gains_are_the_difference_reward_given_the_earlier_choices():
+    """gains_given: with nobody decided, the alone gains; with UAV 0 decided (serving), UAV 1's
+    gain of each action is its difference reward in the slot run for real with UAV 0 serving
+    and the others charging and loitering."""
+    cfg = WpmecConfig()
+    env = _env(cfg)
+    state = env.state.view().select(np.arange(2))
+    who = np.array([1, 1])
+    chosen = np.zeros((2, 4), dtype=np.int64)
+    chosen[:, 0] = 17 + 5
+    nobody = np.zeros((2, 4), dtype=bool)
+    np.testing.assert_allclose(gains_given(state, cfg, SCHED, chosen, nobody, who),
+                               one_step_gains(state, cfg, SCHED)[:, 1], rtol=0, atol=1e-12)
+    decided = nobody.copy()
+    decided[:, 0] = True
+    given = gains_given(state, cfg, SCHED, chosen, decided, who)
+    for action in (0, 9, 17, 17 + 5, 33):
+        run = _env(cfg)
+        actions = chosen.copy()
+        actions[:, 1] = action
+        decision = decode_actions(actions, state)
+        run.step(decision)
+        d = difference_rewards(state, decision, run.last_record, SCHED, cfg)
+        np.testing.assert_allclose(given[:, action], d[:, 1], rtol=0, atol=1e-12)
+    # serving after a server adds less than serving alone
+    assert (given[:, 17:].max(axis=1) < one_step_gains(state, cfg, SCHED)[:, 1, 17:].max(axis=1)).all()
+
+
+def test_sequential_policy_shows_each_deciding_uav_its_gains_given_the_choices_before_it():
+    cfg = WpmecConfig()
+    hp = DistralConfig(model_prior="sequential", others_beta="sequential", hidden=8, layers=1)
+    torch.manual_seed(1)
+    policy = MuralPolicy(DistralAgent(4, hp), hp, mode="sample")
+    policy.reset(2, seed=3)
+    state = _env(cfg).state
+    devices = SCHED(state, plan_slot(state, loiter_decision(state), cfg), cfg)
+    policy.act(state, devices, cfg)
+    at, acts = prior_column(hp), policy.last_actions
+    for k in range(4):   # index order: UAV k decides k-th
+        decided = np.zeros((2, 4), dtype=bool)
+        decided[:, :k] = True
+        want = gains_given(state, cfg, SCHED, acts, decided, np.full(2, k))
+        np.testing.assert_allclose(policy.last_obs[:, k, at:at + NUM_ACTIONS], want, atol=1e-6)
+
+
+def test_sequential_prior_needs_sequential_decisions_and_trains_deterministically(tmp_path):
+    with pytest.raises(ConfigError, match="model_prior = 'sequential': needs others_beta"):
+        validate(DistralConfig(model_prior="sequential"))
+    hp = dataclasses.replace(TINY, model_prior="sequential", others_beta="sequential",
+                             next_observation="acted")
+    digests = {train(CFG, hp, tmp_path / f"run{i}", progress=False, evaluate_after=False,
+                     log=lambda m: None)["weights_digest"] for i in range(2)}
+    alone = train(CFG, dataclasses.replace(hp, model_prior="alone"), tmp_path / "alone",
+                  progress=False, evaluate_after=False, log=lambda m: None)
+    assert len(digests) == 1 and alone["weights_digest"] not in digests

@@ -69,8 +69,11 @@ class DistralConfig:
                              "alone acting and the others charging and loitering, and each "
                              "other UAV's best gain, appended to the observation; Q_u adds its "
                              "own gains to the network's output, so the network learns what "
-                             "one step does not see); MURAL only; not in the paper",
-                             choices=("none", "alone"))
+                             "one step does not see), or sequential (with others_beta="
+                             "sequential: the same, but each deciding UAV's gains given the "
+                             "actions chosen before it in the round, the undecided ones "
+                             "charging and loitering); MURAL only; not in the paper",
+                             choices=("none", "alone", "sequential"))
     # -- learning ---------------------------------------------------------------------------
     lr: float = param(1e-3, "Adam learning rate (Q networks and pi0)", gt=0, le=1)
     lr_schedule: str = param("constant", "learning rate over training: constant (Table II) or "
@@ -187,6 +190,9 @@ class DistralConfig:
         if self.start_energy_min > self.start_energy_max:
             raise ConfigError(f"{prefix}start_energy_min = {self.start_energy_min!r}: must not "
                               f"exceed {prefix}start_energy_max = {self.start_energy_max!r}")
+        if self.model_prior == "sequential" and self.others_beta != "sequential":
+            raise ConfigError(f"{prefix}model_prior = 'sequential': needs {prefix}others_beta = "
+                              f"'sequential' (got {self.others_beta!r})")
         if self.decision_order != "index" and self.others_beta != "sequential":
             raise ConfigError(f"{prefix}decision_order = {self.decision_order!r}: needs "
                               f"{prefix}others_beta = 'sequential' (got {self.others_beta!r})")

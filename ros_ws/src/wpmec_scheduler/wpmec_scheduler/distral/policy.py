@@ -32,7 +32,9 @@ from wpmec_sim.physics import DeviceDecision, ObservedState, UavDecision
 from ..actions import NUM_ACTIONS, NUM_MOVES, decode_actions
 from .agent import DistralAgent
 from .config import DistralConfig
-from .observation import encode, encode_with_order, service_quality, show_others
+from .observation import (encode, encode_with_order, prior_column, service_quality,
+                          show_others)
+from .prior import model_prior
 
 MODES = ("greedy", "sample")
 
@@ -130,8 +132,13 @@ class MuralPolicy:
         obs, enc = encode_with_order(state, devices, cfg, self.hp,
                                      undecided=np.ones(u, dtype=bool))
         obs_out, logp_out = np.empty_like(obs), np.empty((n, u, NUM_ACTIONS), dtype=np.float32)
+        prior_at = prior_column(self.hp) if self.hp.model_prior == "sequential" else None
         for k in range(u):
             show_others(obs, enc, shown, ~decided)
+            if prior_at is not None and k > 0:   # the deciding UAVs' gains given the choices
+                gains = model_prior(self.hp.device_side).given(state, cfg, actions, decided,
+                                                              turn[:, k])
+                obs[rows, turn[:, k], prior_at:prior_at + NUM_ACTIONS] = gains
             logp = self._log_policies(obs)
             who = turn[:, k]
             a = np.argmax(logp[rows, who] + (noise[rows, who] if np.ndim(noise) else 0.0),

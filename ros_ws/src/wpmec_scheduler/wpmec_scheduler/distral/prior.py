@@ -26,6 +26,14 @@ the state alone (not on tau, the round, or the others' choices), so a slot costs
 evaluation of 1 + 33 U decisions per environment, memoised for the state it was computed on
 (s' of a transition is the next slot's state). Like the lookahead it reads only what a
 scheduler observes (/wpmec/state), so the policy node computes it from the wire.
+
+With ``model_prior = "sequential"`` (and ``others_beta = "sequential"``) the observation is the
+same except that, as the UAVs decide in turn, each deciding UAV's 34 gains are those given the
+actions chosen before it in the round (``gains_given``; the undecided others still charge and
+loiter), so a UAV that decides after a server sees what serving as well adds, not what serving
+alone would. The first to decide sees the "alone" gains, which are also what s' shows with
+``next_observation = first_round`` (``acted`` shows the gains each UAV acted on). It costs one
+more batched evaluation of 34 decisions per environment for each UAV after the first.
 """
 from __future__ import annotations
 
@@ -79,6 +87,29 @@ def one_step_gains(state: ObservedState, cfg: WpmecConfig, device_scheduler) -> 
     return gains
 
 
+def gains_given(state: ObservedState, cfg: WpmecConfig, device_scheduler, actions: np.ndarray,
+                decided: np.ndarray, who: np.ndarray) -> np.ndarray:
+    """(N, 34) the gains of UAV ``who[n]`` in each environment n given the actions (N, U) of
+    the UAVs ``decided`` (N, U) before it, the undecided others charging and loitering
+    (``model_prior = "sequential"``): the slot with who doing a against the slot with it
+    charging and loitering, each with those others, in reward units, minus its penalty. With
+    nobody decided these are ``one_step_gains``' row of that UAV."""
+    n, u = state.uav_beta.shape
+    rows = np.arange(n)
+    base = np.where(decided, actions, 0)                                   # (N, U)
+    table = np.repeat(base[:, None, :], NUM_ACTIONS, axis=1)                # (N, 34, U)
+    table[rows, :, who] = np.arange(NUM_ACTIONS)[None, :]
+    beta = (table // NUM_MOVES).astype(np.int8)
+    waypoint = state.uav_xy[:, None] + MOVE_OFFSETS[table % NUM_MOVES]     # (N, 34, U, 2)
+    record, _ = evaluate_decisions(state, UavDecision(beta=beta, waypoint=waypoint), cfg,
+                                   device_scheduler)
+    eff = record.efficiency.reshape(n, NUM_ACTIONS)
+    violated = np.asarray(record.uav_violation, dtype=np.float64).reshape(n, NUM_ACTIONS, u)
+    r = cfg.reward
+    return ((eff - eff[:, :1]) / r.efficiency_scale
+            - r.violation_penalty * violated[rows, :, who])
+
+
 def slot_model(cfg: WpmecConfig) -> tuple:
     """What of a scenario a slot's outcome depends on: all of it but the initial energies
     (read at reset) and the alternation's stopping rules (training's decision config and its
@@ -103,17 +134,28 @@ class ModelPrior:
         return hit
 
 
+    def given(self, state, cfg, actions, decided, who) -> np.ndarray:
+        """``gains_given`` with this prior's device side (not memoised: it depends on the
+        choices)."""
+        return gains_given(state, cfg, self._scheduler, actions, decided, who)
+
+
 _PRIORS: dict[str, ModelPrior] = {}
+
+
+def model_prior(device_side: str) -> ModelPrior:
+    """The process's ``ModelPrior`` for a device side (one memo each)."""
+    prior = _PRIORS.get(device_side)
+    if prior is None:
+        prior = _PRIORS[device_side] = ModelPrior(device_side)
+    return prior
 
 
 def prior_block(state: ObservedState, cfg: WpmecConfig, hp: DistralConfig,
                 order: np.ndarray) -> np.ndarray:
     """(N, U, prior_size(hp)): each UAV's gains, then each other UAV's best gain in ``order``
     (the others' order of the observation, (N, U, U - 1)), zero-padded to max_uavs - 1."""
-    prior = _PRIORS.get(hp.device_side)
-    if prior is None:
-        prior = _PRIORS[hp.device_side] = ModelPrior(hp.device_side)
-    gains = prior.gains(state, cfg)                                        # (N, U, 34)
+    gains = model_prior(hp.device_side).gains(state, cfg)                  # (N, U, 34)
     n, u, _ = gains.shape
     best = gains.max(axis=-1)[np.arange(n)[:, None, None], order]           # (N, U, U - 1)
     return np.concatenate([gains, best, np.zeros((n, u, hp.max_uavs - u))], axis=-1)
