@@ -143,6 +143,19 @@ def evaluate_decisions(state: ObservedState, decisions: UavDecision, cfg: WpmecC
     return record, devices
 
 
+def evaluate_actions(state: ObservedState, actions: np.ndarray, cfg: WpmecConfig,
+                     device_scheduler) -> tuple[SlotRecord, DeviceDecision]:
+    """``evaluate_decisions`` of K rows of MURAL's action table per environment: ``actions``
+    (K, U), the same rows for every environment, or (N, K, U); each UAV's waypoint is its move
+    from where it is. The record is batched over N * K rows (row n * K + c)."""
+    n, u = state.uav_beta.shape
+    table = np.broadcast_to(actions, (n,) + np.shape(actions)[-2:])
+    beta = np.ascontiguousarray((table // NUM_MOVES).astype(np.int8))
+    waypoint = state.uav_xy[:, None] + MOVE_OFFSETS[table % NUM_MOVES]   # (N, K, U, 2)
+    return evaluate_decisions(state, UavDecision(beta=beta, waypoint=waypoint), cfg,
+                              device_scheduler)
+
+
 def select_candidate(record: SlotRecord, n: int, k: int) -> np.ndarray:
     """(N,) index of the best admissible candidate (see the module docstring for the rule)."""
     eff = record.efficiency.reshape(n, k)

@@ -38,10 +38,15 @@ def counterfactual_efficiency(state: ObservedState, decision: UavDecision, recor
     return out
 
 
+def difference_reward(eta, eta_without, violated, cfg: WpmecConfig):
+    """D = eta / scale - eta_without / scale - lambda_u [violated], element-wise (the model
+    prior's gains, ``prior.py``, are this too)."""
+    r = cfg.reward
+    return (eta - eta_without) / r.efficiency_scale - r.violation_penalty * violated
+
+
 def difference_rewards(state: ObservedState, decision: UavDecision, record: SlotRecord,
                        device_scheduler, cfg: WpmecConfig) -> np.ndarray:
     """(N, U) D_u in reward units (see the module docstring)."""
-    r = cfg.reward
     without = counterfactual_efficiency(state, decision, record, device_scheduler, cfg)
-    return ((record.efficiency[:, None] - without) / r.efficiency_scale
-            - r.violation_penalty * record.uav_violation)
+    return difference_reward(record.efficiency[:, None], without, record.uav_violation, cfg)

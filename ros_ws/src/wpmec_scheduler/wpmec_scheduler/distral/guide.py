@@ -21,10 +21,10 @@ from __future__ import annotations
 import numpy as np
 
 from wpmec_sim.config import WpmecConfig
-from wpmec_sim.physics import ObservedState, UavDecision
+from wpmec_sim.physics import ObservedState
 
-from ..actions import MOVE_OFFSETS, NUM_MOVES
-from ..baselines.lookahead import evaluate_decisions, select_candidate
+from ..actions import NUM_MOVES
+from ..baselines.lookahead import evaluate_actions, select_candidate
 from .config import DistralConfig
 
 
@@ -42,13 +42,8 @@ def guide_actions(state: ObservedState, cfg: WpmecConfig, device_scheduler) -> n
     """(N, U) action indices of the best table candidate of every environment of ``state``."""
     n, u = state.uav_beta.shape
     table = table_candidates(u)                                        # (K, U)
-    k = table.shape[0]
-    beta = np.broadcast_to((table // NUM_MOVES).astype(np.int8), (n, k, u))
-    waypoint = state.uav_xy[:, None] + MOVE_OFFSETS[table % NUM_MOVES][None]   # (N, K, U, 2)
-    record, _ = evaluate_decisions(state, UavDecision(beta=np.ascontiguousarray(beta),
-                                                      waypoint=waypoint),
-                                   cfg, device_scheduler)
-    best = select_candidate(record, n, k)
+    record, _ = evaluate_actions(state, table, cfg, device_scheduler)
+    best = select_candidate(record, n, table.shape[0])
     return table[best]
 
 

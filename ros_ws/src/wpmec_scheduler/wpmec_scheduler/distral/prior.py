@@ -42,12 +42,13 @@ import dataclasses
 import numpy as np
 
 from wpmec_sim.config import WpmecConfig
-from wpmec_sim.physics import ObservedState, UavDecision
+from wpmec_sim.physics import ObservedState
 
-from ..actions import MOVE_OFFSETS, NUM_ACTIONS, NUM_MOVES
-from ..baselines.lookahead import StateMemo, evaluate_decisions
+from ..actions import NUM_ACTIONS
+from ..baselines.lookahead import StateMemo, evaluate_actions
 from ..device_side import make_device_scheduler
 from .config import DistralConfig
+from .credit import difference_reward
 
 
 def prior_size(hp: DistralConfig) -> int:
@@ -71,19 +72,14 @@ def one_step_gains(state: ObservedState, cfg: WpmecConfig, device_scheduler) -> 
     n, u = state.uav_beta.shape
     table = alone_actions(u)
     k = table.shape[0]
-    beta = np.ascontiguousarray(np.broadcast_to((table // NUM_MOVES).astype(np.int8), (n, k, u)))
-    waypoint = state.uav_xy[:, None] + MOVE_OFFSETS[table % NUM_MOVES][None]   # (N, K, U, 2)
-    record, _ = evaluate_decisions(state, UavDecision(beta=beta, waypoint=waypoint), cfg,
-                                   device_scheduler)
+    record, _ = evaluate_actions(state, table, cfg, device_scheduler)
     eff = record.efficiency.reshape(n, k)
     violated = np.asarray(record.uav_violation, dtype=np.float64).reshape(n, k, u)
-    r = cfg.reward
     gains = np.empty((n, u, NUM_ACTIONS))
-    gains[:, :, 0] = -r.violation_penalty * violated[:, 0, :]
+    gains[:, :, 0] = -cfg.reward.violation_penalty * violated[:, 0, :]   # charge and loiter
     for v in range(u):
         rows = 1 + v * (NUM_ACTIONS - 1) + np.arange(NUM_ACTIONS - 1)
-        gains[:, v, 1:] = ((eff[:, rows] - eff[:, :1]) / r.efficiency_scale
-                           - r.violation_penalty * violated[:, rows, v])
+        gains[:, v, 1:] = difference_reward(eff[:, rows], eff[:, :1], violated[:, rows, v], cfg)
     return gains
 
 
@@ -99,15 +95,10 @@ def gains_given(state: ObservedState, cfg: WpmecConfig, device_scheduler, action
     base = np.where(decided, actions, 0)                                   # (N, U)
     table = np.repeat(base[:, None, :], NUM_ACTIONS, axis=1)                # (N, 34, U)
     table[rows, :, who] = np.arange(NUM_ACTIONS)[None, :]
-    beta = (table // NUM_MOVES).astype(np.int8)
-    waypoint = state.uav_xy[:, None] + MOVE_OFFSETS[table % NUM_MOVES]     # (N, 34, U, 2)
-    record, _ = evaluate_decisions(state, UavDecision(beta=beta, waypoint=waypoint), cfg,
-                                   device_scheduler)
+    record, _ = evaluate_actions(state, table, cfg, device_scheduler)
     eff = record.efficiency.reshape(n, NUM_ACTIONS)
     violated = np.asarray(record.uav_violation, dtype=np.float64).reshape(n, NUM_ACTIONS, u)
-    r = cfg.reward
-    return ((eff - eff[:, :1]) / r.efficiency_scale
-            - r.violation_penalty * violated[rows, :, who])
+    return difference_reward(eff, eff[:, :1], violated[rows, :, who], cfg)
 
 
 def slot_model(cfg: WpmecConfig) -> tuple:
