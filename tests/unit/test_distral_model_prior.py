@@ -175,3 +175,24 @@ def test_sequential_prior_needs_sequential_decisions_and_trains_deterministicall
     alone = train(CFG, dataclasses.replace(hp, model_prior="alone"), tmp_path / "alone",
                   progress=False, evaluate_after=False, log=lambda m: None)
     assert len(digests) == 1 and alone["weights_digest"] not in digests
+
+
+def test_prior_keeps_the_reward_the_model_was_trained_with(tmp_path):
+    """A model trained with violation_penalty 5 sees its gains with that penalty in a scenario
+    whose reward section says 1 (the policy node's, the experiments'): the networks were fitted
+    to those gains. make_policy reads the reward from the model's card."""
+    from wpmec_scheduler.algorithms import make_policy
+    trained = CFG.replace(reward__violation_penalty=5.0)
+    hp = dataclasses.replace(TINY, model_prior="alone", service_features=True)
+    train(trained, hp, tmp_path / "m", progress=False, evaluate_after=False, log=lambda m: None)
+    scenario = CFG
+    policy = make_policy("mural", scenario, tmp_path / "m")
+    assert policy.reward == trained.reward != scenario.reward
+    state = _env(scenario).state
+    state.uav_energy[:, 0] = 1.0   # UAV 0 cannot pay a flight: its gains carry the penalty
+    devices = SCHED(state, plan_slot(state, loiter_decision(state), scenario), scenario)
+    want = one_step_gains(state, trained, SCHED)
+    assert not np.allclose(want, one_step_gains(state, scenario, SCHED))   # the penalty shows
+    policy.act(state, devices, scenario)
+    at = prior_column(hp)
+    np.testing.assert_allclose(policy.last_obs[..., at:at + NUM_ACTIONS], want, atol=1e-6)

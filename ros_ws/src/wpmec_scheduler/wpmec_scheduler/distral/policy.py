@@ -21,12 +21,13 @@ the same bit for bit (in the default scenario round 2's alpha and tau equal roun
 """
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import numpy as np
 import torch
 
-from wpmec_sim.config import WpmecConfig
+from wpmec_sim.config import RewardConfig, WpmecConfig
 from wpmec_sim.physics import DeviceDecision, ObservedState, UavDecision
 
 from ..actions import NUM_ACTIONS, NUM_MOVES, decode_actions
@@ -53,11 +54,16 @@ class MuralPolicy:
     """Implements ``wpmec_scheduler.policy.UavPolicy`` with a ``DistralAgent``."""
 
     def __init__(self, agent: DistralAgent, hp: DistralConfig, mode: str = "greedy",
-                 name: str = "mural", model_dir: str | None = None):
+                 name: str = "mural", model_dir: str | None = None,
+                 reward: RewardConfig | None = None):
         if mode not in MODES:
             raise ValueError(f"mode {mode!r}: expected one of {', '.join(MODES)}")
         self.agent, self.hp, self.mode, self.name = agent, hp, mode, name
         self.model_dir = model_dir   # where the weights came from (None: built in memory)
+        # The reward the model was trained with (its card's), None: the scenario's (training).
+        # The model prior's gains are in its units (its violation penalty): the networks were
+        # fitted to them, so a scenario with another reward section must not change them.
+        self.reward = reward
         self.rng = np.random.default_rng(0)
         self.noise: np.ndarray | None = None
         self.last_obs: np.ndarray | None = None       # (N, U, D) of the latest round
@@ -88,6 +94,8 @@ class MuralPolicy:
                              f"the scenario has U = {state.uav_energy.shape[1]}")
         if self._repeats(state, devices, round_index):
             return decode_actions(self.last_actions, state)
+        if self.reward is not None and self.hp.model_prior != "none" and cfg.reward != self.reward:
+            cfg = dataclasses.replace(cfg, reward=self.reward)
         n, u = state.uav_beta.shape
         if self.mode == "sample" and (round_index == 1 or self.noise is None
                                       or self.noise.shape != (n, u, NUM_ACTIONS)):
