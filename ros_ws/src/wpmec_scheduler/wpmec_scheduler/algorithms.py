@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
 
-from wpmec_sim.config import RewardConfig, WpmecConfig, from_dict
+from wpmec_sim.config import WpmecConfig
 
 from .baselines.greedy import GreedyPolicy
 from .baselines.lookahead import LookaheadPolicy
@@ -101,15 +101,11 @@ def make_policy(name: str, cfg: WpmecConfig, model_dir: str | Path | None = None
                          f"--uavs {cfg.world.num_uavs} --out {model_dir}`"
                          + (", or pass a model directory)" if committed else ")"))
     from .distral.policy import MuralPolicy   # torch: only when a learned side runs
+    from .distral.model_io import card_scenario
     agent, hp, card = load_model(model_dir, cfg, s.model)
+    # the reward it was trained with (the card's scenario, validated by load_model)
     return MuralPolicy(agent, hp, mode="greedy", name=name, model_dir=str(model_dir),
-                       reward=trained_reward(card))
-
-
-def trained_reward(card: dict) -> RewardConfig | None:
-    """The reward section a model's card was trained with (None when the card has none)."""
-    reward = (card.get("config") or {}).get("reward")
-    return from_dict(RewardConfig, reward, "card config.reward.") if reward else None
+                       reward=card_scenario(card).reward)
 
 
 def load_model(model_dir: str | Path, cfg: WpmecConfig | None = None, name: str = "mural"):
