@@ -124,7 +124,6 @@ class ModelPrior:
             self._memo.put(state, cfg, hit)
         return hit
 
-
     def given(self, state, cfg, actions, decided, who) -> np.ndarray:
         """``gains_given`` with this prior's device side (not memoised: it depends on the
         choices)."""
